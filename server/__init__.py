@@ -1,0 +1,1 @@
+"""The real-time service around the twin."""

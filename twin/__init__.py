@@ -1,0 +1,1 @@
+"""The digital twin of the AGV: pure, synchronous, deterministic, seeded."""
