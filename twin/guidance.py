@@ -1,0 +1,711 @@
+"""Path following for a differential-drive vehicle: speed profile, steering law, wheel speeds.
+
+The follower is driven by the *estimated* pose (x, y, ψ) at the guidance rate (50 Hz) and
+returns the forward speed v, the yaw rate ω and the two wheel ground speeds. It sets the floor
+under the navigation error of the whole twin, so it is built to track the polyline itself, not
+a smoothed version of it.
+
+Reference. The nearest path point is searched locally around the follower's own progress
+(never past the next corner it has not yet turned, never back before the last one), giving the
+station s, the signed cross-track offset e (positive = vehicle left of the path) and the
+segment. Vertices whose turn angle |φ| is below ``corner_angle_threshold_rad`` (the 2 cm chords
+of a sampled curve) are rounded over ±r around the vertex (r = min(``corner_blend_m``, half of
+each adjacent segment)): there the reference heading ψ_r turns linearly with s and the
+reference curvature is κ = φ/(2r); elsewhere ψ_r is the segment heading and κ = 0.
+
+Steering (line-of-sight with feed-forward; spatially scaled so it behaves the same at any
+speed). With a look-ahead ℓ = clamp(ℓ_min + g·v, ℓ_min, ℓ_max), shrinking as the vehicle slows:
+
+    ψ_d = ψ_r − atan(e/ℓ)                                  desired heading
+    ω   = v·κ·cos(ψ − ψ_r)/(1 − κe)                         path curvature (dψ_r/dt)
+        − v·ℓ/(ℓ² + e²)·sin(ψ − ψ_r)                        d/dt of −atan(e/ℓ), ė = v·sin(ψ − ψ_r)
+        + (c·v/ℓ)·wrap(ψ_d − ψ)                              heading error, gain c (dimensionless)
+
+With the feed-forward terms, the heading error decays over a distance ℓ/c and then
+de/ds = −e/√(e² + ℓ²): the offset decays over about ℓ of travel without overshoot.
+
+Corners. A vertex with |φ| above the threshold (the trapezoid's 63° and 117° corners) has
+infinite curvature: the vehicle brakes to a stop at the vertex, turns on the spot
+(v = k_h·(p_v − p)·(cos ψ, sin ψ) holds the vertex p_v along the heading, within ± the creep
+speed; ω = sign(Δψ')·min(ω_max, √(2·f_α·α·|Δψ'|), k_p·|Δψ'|) with Δψ' = Δψ − ω·τ_lag, the angle left
+once the wheel loop's lag τ_lag has played out) until the heading error is below
+``align_tolerance_rad``, and drives on along the next leg. On the spot the aim uses ℓ_max, so
+that millimetres of offset barely move it and the driving law, once aligned, never asks for
+another turn. The same turn handles a start misaligned with the path, and any heading error
+above ``pivot_threshold_rad`` while driving.
+
+Speed. The target is the least of
+
+- the cruise speed;
+- a cap over each rounded vertex: v ≤ f_ω·ω_max/|κ|, v ≤ √(a_lat/|κ|), and v ≤ √(f_α·α·r/|Δκ|)
+  so that the step Δκ in curvature at the zone's ends is ramped (at α) within r of travel;
+  braked back along the path at a_p = f_a·a_max: v(s)² ≤ v(s_k)² + 2·a_p·(s_k − s), a reverse
+  running minimum over the breakpoints;
+- the braking curve to the next stop, v = √(2·a_p·d') on the distance d' = d − v·τ_lag left
+  after the lag, floored at the creep speed and capped at d'/T so the last step lands on the
+  vertex;
+
+times cos(Δψ). The command is then rate limited, |Δv| ≤ a·T, |Δω| ≤ α·T, |ω| ≤ ω_max, and v, ω
+are scaled down together if a wheel would exceed its limit. A stop is reached when d is below
+``stop_tolerance_m`` and v below the creep speed. An open path ends with a stop at its last
+point (``finished``); a closed one is driven lap after lap (or ``laps`` times, stopping at the
+start). The progress is unwrapped, so laps = progress // L.
+
+Wheels (differential drive, track D): v_left = v − ω·D/2, v_right = v + ω·D/2.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from pydantic import Field, model_validator
+
+from twin.frozen import FrozenModel
+from twin.paths import Path, wrap_angle
+
+Mode = Literal["drive", "pivot", "finished"]
+
+#: Station tolerance when stepping from one stop to the next, m.
+_S_EPS = 1e-9
+
+
+class GuidanceConfig(FrozenModel):
+    """The path follower's speed profile, steering law and limits."""
+
+    period_s: float = Field(
+        0.02,
+        gt=0.0,
+        le=1.0,
+        description=(
+            "Time between two command() calls, s (the guidance rate, 50 Hz). Used by the rate "
+            "limiters and the last braking step; command(dt_s=...) overrides it per call."
+        ),
+    )
+    cruise_speed_m_s: float = Field(
+        0.5,
+        gt=0.0,
+        le=5.0,
+        description="Speed on straight legs, m/s (PARAMETERS.md: 0.5 m/s).",
+    )
+    creep_speed_m_s: float = Field(
+        0.02,
+        gt=0.0,
+        le=1.0,
+        description=(
+            "Floor of the braking curve in the last millimetres before a stop, m/s: the braking "
+            "curve √(2·a·d) alone would take ever longer to cover the last millimetre."
+        ),
+    )
+    max_accel_m_s2: float = Field(
+        0.6,
+        gt=0.0,
+        le=10.0,
+        description="Largest increase of the commanded speed, m/s², so the wheel loop can follow.",
+    )
+    max_decel_m_s2: float = Field(
+        0.6,
+        gt=0.0,
+        le=10.0,
+        description="Largest decrease of the commanded speed, m/s² (a hard limit per call).",
+    )
+    planned_decel_fraction: float = Field(
+        0.8,
+        gt=0.0,
+        le=1.0,
+        description=(
+            "Braking curves are planned at this fraction of max_decel_m_s2, so that the discrete "
+            "braking never hits the hard limit and the stop lands on the vertex."
+        ),
+    )
+    max_yaw_rate_rad_s: float = Field(
+        2.0,
+        gt=0.0,
+        le=20.0,
+        description=(
+            "Largest |ω|, rad/s. Also sets how fast the corners are turned on the spot "
+            "(each wheel at ω·D/2 = 0.3 m/s with D = 0.3 m)."
+        ),
+    )
+    max_yaw_accel_rad_s2: float = Field(
+        6.0,
+        gt=0.0,
+        le=100.0,
+        description="Largest change of ω per second, rad/s², so the wheel loop can follow.",
+    )
+    planned_yaw_decel_fraction: float = Field(
+        0.5,
+        gt=0.0,
+        le=1.0,
+        description=(
+            "An on-the-spot turn is braked along ω = √(2·f·α·|Δψ|): the margin below the yaw "
+            "acceleration limit α absorbs the wheel loop's lag, which would otherwise let the "
+            "turn overshoot."
+        ),
+    )
+    wheel_lag_s: float = Field(
+        0.03,
+        ge=0.0,
+        le=1.0,
+        description=(
+            "Expected lag of the wheel-speed loop, s: braking to a stop and ending a turn on "
+            "the spot use the distance and angle left after v·lag and ω·lag more, so the lag "
+            "does not carry the vehicle past the vertex (0 for a vehicle without lag)."
+        ),
+    )
+    max_wheel_speed_m_s: float = Field(
+        0.8,
+        gt=0.0,
+        le=10.0,
+        description="Largest wheel ground speed; v and ω are scaled down together beyond it, m/s.",
+    )
+    max_lateral_accel_m_s2: float = Field(
+        0.5,
+        gt=0.0,
+        le=10.0,
+        description="Speed cap on curves, v ≤ √(a_lat/|κ|), m/s² (comfort, no wheel slip).",
+    )
+    curve_yaw_rate_fraction: float = Field(
+        0.75,
+        gt=0.0,
+        le=1.0,
+        description=(
+            "Speed cap on curves, v ≤ f·ω_max/|κ|: the curvature feed-forward may use this "
+            "fraction of the yaw-rate limit, the rest is left to the feedback."
+        ),
+    )
+    lookahead_min_m: float = Field(
+        0.05,
+        gt=0.0,
+        le=10.0,
+        description=(
+            "Look-ahead ℓ at standstill, m: the distance over which an offset is removed when "
+            "slow (near corners), so short legs after a pivot are tracked tightly."
+        ),
+    )
+    lookahead_max_m: float = Field(
+        0.3,
+        gt=0.0,
+        le=10.0,
+        description="Upper bound of the look-ahead ℓ, m (smoothness at speed, noise rejection).",
+    )
+    lookahead_gain_s: float = Field(
+        0.4,
+        ge=0.0,
+        le=10.0,
+        description=(
+            "ℓ = ℓ_min + gain·v, s: keeps the steering's time constant ≈ gain/2 at any speed, "
+            "slow enough for the wheel loop and the 50 Hz update."
+        ),
+    )
+    heading_gain: float = Field(
+        3.0,
+        gt=0.0,
+        le=20.0,
+        description=(
+            "c in ω += (c·v/ℓ)·Δψ (dimensionless): the heading error decays over ℓ/c of travel, "
+            "faster than the offset (over ℓ), so the approach does not overshoot."
+        ),
+    )
+    corner_angle_threshold_rad: float = Field(
+        math.radians(15.0),
+        gt=0.0,
+        le=math.pi,
+        description=(
+            "A vertex turning more than this is a corner: stop at the vertex and turn on the "
+            "spot. Gentler vertices (a sampled curve's chords) are rounded and driven through."
+        ),
+    )
+    corner_blend_m: float = Field(
+        0.05,
+        gt=0.0,
+        le=10.0,
+        description=(
+            "Half-length over which a gentle vertex is rounded, m (also at most half of each "
+            "adjacent segment); the rounding cuts the vertex by about r·|φ|/4."
+        ),
+    )
+    stop_tolerance_m: float = Field(
+        0.001,
+        gt=0.0,
+        le=0.1,
+        description="A stop (corner or end) is reached when the station is this close to it, m.",
+    )
+    pivot_gain_1_s: float = Field(
+        6.0,
+        gt=0.0,
+        le=50.0,
+        description=(
+            "Proportional gain of the on-the-spot turn near alignment, 1/s (with the 50 Hz "
+            "update and a wheel loop of some 30 ms, above ~10/s the turn rings)."
+        ),
+    )
+    pivot_hold_gain_1_s: float = Field(
+        3.0,
+        ge=0.0,
+        le=50.0,
+        description=(
+            "While turning on the spot, v = k·(distance to the pivot point along the heading), "
+            "within ± the creep speed, 1/s: unequal wheel responses would otherwise walk the "
+            "vehicle millimetres off the vertex during the turn (0 = plain v = 0)."
+        ),
+    )
+    align_tolerance_rad: float = Field(
+        0.005,
+        gt=0.0,
+        le=0.5,
+        description=(
+            "An on-the-spot turn ends when the heading error is below this, rad: the residual "
+            "offset it leaves is about tolerance × ℓ/c."
+        ),
+    )
+    pivot_threshold_rad: float = Field(
+        0.8,
+        gt=0.0,
+        le=math.pi,
+        description=(
+            "While driving, a heading error above this (a large estimate jump) makes the "
+            "vehicle stop and turn on the spot, rad."
+        ),
+    )
+    search_margin_m: float = Field(
+        0.05,
+        gt=0.0,
+        le=10.0,
+        description=(
+            "Half-window of the local nearest-point search beyond the distance travelled in "
+            "three calls, m: absorbs jumps of the estimate (nail corrections)."
+        ),
+    )
+    acquire_window_m: float = Field(
+        0.5,
+        gt=0.0,
+        le=100.0,
+        description="Window of the first search, after the start station, m.",
+    )
+    laps: int = Field(
+        0,
+        ge=0,
+        le=1_000_000,
+        description="Closed path: laps to drive before stopping at the start; 0 = drive forever.",
+    )
+
+    @model_validator(mode="after")
+    def _consistent(self) -> GuidanceConfig:
+        if self.lookahead_min_m > self.lookahead_max_m:
+            raise ValueError("lookahead_min_m must not exceed lookahead_max_m")
+        if self.creep_speed_m_s > self.cruise_speed_m_s:
+            raise ValueError("creep_speed_m_s must not exceed cruise_speed_m_s")
+        if self.cruise_speed_m_s > self.max_wheel_speed_m_s:
+            raise ValueError("cruise_speed_m_s must not exceed max_wheel_speed_m_s")
+        return self
+
+
+@dataclass(frozen=True, slots=True)
+class GuidanceCommand:
+    """One guidance output."""
+
+    v_m_s: float
+    """Forward speed command, m/s."""
+    omega_rad_s: float
+    """Yaw-rate command, rad/s (counter-clockwise positive)."""
+    left_wheel_m_s: float
+    """Left wheel ground speed, v − ω·D/2, m/s."""
+    right_wheel_m_s: float
+    """Right wheel ground speed, v + ω·D/2, m/s."""
+    s_m: float
+    """Station of the reference point (nearest path point to the given pose), m, in [0, L]."""
+    cross_track_m: float
+    """Signed offset of the given pose from the line of the reference segment, m (positive =
+    left of the direction of travel)."""
+    progress_m: float
+    """Distance along the path since the start, never decreasing; laps = progress_m // L."""
+    finished: bool
+    """The vehicle has stopped at the end of the path (open path, or the last of ``laps``)."""
+    heading_error_rad: float
+    """Desired minus given heading, rad (the aim with ℓ_max while turning on the spot)."""
+    lookahead_m: float
+    """Look-ahead ℓ used, m."""
+    mode: Mode
+    """"drive", "pivot" (turning on the spot) or "finished"."""
+
+
+class PathFollower:
+    """Follows a :class:`~twin.paths.Path` from the estimated pose, one call per guidance period.
+
+    Args:
+        config: gains, limits and the speed profile.
+        path: the path to follow; the vehicle starts at station ``start_s_m``.
+        track_width_m: distance D between the drive wheels, m.
+        start_s_m: station the run starts from (progress starts there), m.
+    """
+
+    def __init__(
+        self,
+        config: GuidanceConfig,
+        path: Path,
+        track_width_m: float,
+        start_s_m: float = 0.0,
+    ) -> None:
+        if not (track_width_m > 0.0 and math.isfinite(track_width_m)):
+            raise ValueError(f"track_width_m must be positive, got {track_width_m}")
+        self.config = config
+        self.path = path
+        self.track_width_m = float(track_width_m)
+        self._half_track = 0.5 * self.track_width_m
+        self._precompute()
+        self.reset(start_s_m)
+
+    # ------------------------------------------------------------------ set-up
+
+    def _precompute(self) -> None:
+        cfg = self.config
+        path = self.path
+        n = path.waypoints.shape[0]
+        m = path.n_segments
+        lengths = path.segment_lengths.tolist()
+        turns = path.turn_angles.tolist()
+        vertex_s = path.s[:n].tolist()
+        closed = path.closed
+        threshold = cfg.corner_angle_threshold_rad
+
+        stops: list[float] = []
+        blend = [0.0] * n
+        for i in range(n):
+            interior = closed or 0 < i < n - 1
+            if not interior:
+                continue
+            phi = turns[i]
+            if abs(phi) > threshold:
+                stops.append(vertex_s[i])
+            elif phi != 0.0:
+                l_in = lengths[(i - 1) % m]
+                l_out = lengths[i % m]
+                blend[i] = min(cfg.corner_blend_m, 0.5 * l_in, 0.5 * l_out)
+        self._stops = stops
+
+        r_start = [0.0] * m
+        phi_start = [0.0] * m
+        r_end = [0.0] * m
+        phi_end = [0.0] * m
+        for j in range(m):
+            k = (j + 1) % n
+            if blend[j] > 0.0:
+                r_start[j] = blend[j]
+                phi_start[j] = turns[j]
+            if blend[k] > 0.0:
+                r_end[j] = blend[k]
+                phi_end[j] = turns[k]
+        self._r_start, self._phi_start = r_start, phi_start
+        self._r_end, self._phi_end = r_end, phi_end
+        self._seg_s: list[float] = path.s.tolist()
+        self._seg_len = lengths
+        self._seg_heading: list[float] = path.segment_headings.tolist()
+        self._seg_ux: list[float] = (path.segment_vectors[:, 0] / path.segment_lengths).tolist()
+        self._seg_uy: list[float] = (path.segment_vectors[:, 1] / path.segment_lengths).tolist()
+        self._seg_ax: list[float] = path.segment_starts[:, 0].tolist()
+        self._seg_ay: list[float] = path.segment_starts[:, 1].tolist()
+
+        # Speed caps, piecewise constant: over each rounded vertex (split between the end of
+        # one segment and the start of the next) and cruise on the rest of each segment.
+        cruise = cfg.cruise_speed_m_s
+        w_ff = cfg.curve_yaw_rate_fraction * cfg.max_yaw_rate_rad_s
+        alpha_plan = cfg.planned_yaw_decel_fraction * cfg.max_yaw_accel_rad_s2
+        kappa_v = [turns[i] / (2.0 * blend[i]) if blend[i] > 0.0 else 0.0 for i in range(n)]
+
+        def neighbour_kappa(i: int, k: int, gap: float) -> float:
+            # The curvature next to vertex i's zone: vertex k's if the two zones touch.
+            if not (closed or 0 <= k < n):
+                return 0.0
+            if gap > 1e-6 + 0.05 * (blend[i] + blend[k % n]):
+                return 0.0
+            return kappa_v[k % n]
+
+        vertex_cap = [cruise] * n
+        for i in range(n):
+            if blend[i] <= 0.0:
+                continue
+            kappa = abs(kappa_v[i])
+            gap_in = lengths[(i - 1) % m] - blend[i] - blend[(i - 1) % n]
+            gap_out = lengths[i % m] - blend[i] - blend[(i + 1) % n]
+            jump = max(
+                abs(kappa_v[i] - neighbour_kappa(i, i - 1, gap_in)),
+                abs(kappa_v[i] - neighbour_kappa(i, i + 1, gap_out)),
+            )
+            limit = min(cruise, w_ff / kappa, math.sqrt(cfg.max_lateral_accel_m_s2 / kappa))
+            if jump > 0.0:
+                # Entering the zone ω steps by v·Δκ; ramping it at α takes v²·Δκ/α of travel,
+                # kept within half the zone (r).
+                limit = min(limit, math.sqrt(alpha_plan * blend[i] / jump))
+            vertex_cap[i] = limit
+
+        bounds: list[float] = []
+        caps: list[float] = []
+        for j in range(m):
+            s0 = self._seg_s[j]
+            lj = lengths[j]
+            bounds += [s0, s0 + r_start[j], s0 + lj - r_end[j]]
+            caps += [vertex_cap[j], cruise, vertex_cap[(j + 1) % n]]
+        b = np.array([*bounds, path.length])
+        c = np.array(caps)
+        if closed:  # periodic: plan over two laps, look up in the first
+            b = np.concatenate((b, b[1:] + path.length))
+            c = np.concatenate((c, c))
+        a_plan = cfg.planned_decel_fraction * cfg.max_decel_m_s2
+        cap_at = np.minimum(np.concatenate((c[:1], c)), np.concatenate((c, c[-1:])))
+        reach = cap_at**2 + 2.0 * a_plan * b
+        v2 = np.minimum.accumulate(reach[::-1])[::-1] - 2.0 * a_plan * b
+        self._prof_b: list[float] = b.tolist()
+        self._prof_c2: list[float] = (c**2).tolist()
+        self._prof_v2: list[float] = np.maximum(v2, 0.0).tolist()
+        self._a_plan = a_plan
+
+    def reset(self, start_s_m: float = 0.0) -> None:
+        """Start again from station ``start_s_m``, at rest."""
+        path = self.path
+        start = path.wrap_s(float(start_s_m))
+        self._start_s = start
+        self._s = start
+        self._progress = start
+        self._s_clear = start
+        self._s_stop, self._stop_final = self._next_stop(start)
+        self._v = 0.0
+        self._omega = 0.0
+        self._mode: Mode = "drive"
+        self._first = True
+        self._hold: tuple[float, float] | None = None
+
+    def _next_stop(self, after: float) -> tuple[float, bool]:
+        """The first stop beyond station ``after`` (unwrapped) and whether it ends the run."""
+        path = self.path
+        L = path.length
+        stops = self._stops
+        if not path.closed:
+            k = bisect.bisect_right(stops, after + _S_EPS)
+            return (stops[k], False) if k < len(stops) else (L, True)
+        final = self._start_s + self.config.laps * L if self.config.laps > 0 else math.inf
+        candidate = math.inf
+        if stops:
+            base = math.floor(after / L) * L
+            k = bisect.bisect_right(stops, after - base + _S_EPS)
+            candidate = base + stops[k] if k < len(stops) else base + L + stops[0]
+        if final <= candidate + _S_EPS:
+            return final, True
+        return candidate, False
+
+    # ------------------------------------------------------------------ state
+
+    @property
+    def mode(self) -> Mode:
+        """What the follower is doing: "drive", "pivot" or "finished"."""
+        return self._mode
+
+    @property
+    def progress_m(self) -> float:
+        """Distance along the path since the start (unwrapped on a closed path), m."""
+        return self._progress
+
+    @property
+    def laps_done(self) -> int:
+        """Whole laps of a closed path driven since station 0."""
+        return int(self._progress // self.path.length)
+
+    @property
+    def finished(self) -> bool:
+        """Stopped at the end of the run."""
+        return self._mode == "finished" and self._v == 0.0 and self._omega == 0.0
+
+    # ------------------------------------------------------------------ the law
+
+    def _reference(
+        self, x: float, y: float, lo: float, hi: float
+    ) -> tuple[float, float, float, float]:
+        """Station, signed offset, reference heading and curvature for the pose, in [lo, hi]."""
+        s_u, _d2, j, along = self.path.search(x, y, lo, hi)
+        # Offset from the segment's line: beyond a stop or behind the last corner the vehicle is
+        # measured across the leg it is on, not by its distance to the vertex.
+        e = self._seg_ux[j] * (y - self._seg_ay[j]) - self._seg_uy[j] * (x - self._seg_ax[j])
+        heading = self._seg_heading[j]
+        kappa = 0.0
+        r0 = self._r_start[j]
+        if r0 > 0.0 and along < r0:
+            phi = self._phi_start[j]
+            heading += phi * (along - r0) / (2.0 * r0)
+            kappa = phi / (2.0 * r0)
+        else:
+            r1 = self._r_end[j]
+            start_end_zone = self._seg_len[j] - r1
+            if r1 > 0.0 and along > start_end_zone:
+                phi = self._phi_end[j]
+                heading += phi * (along - start_end_zone) / (2.0 * r1)
+                kappa = phi / (2.0 * r1)
+        return s_u, e, heading, kappa
+
+    def _profile_speed(self, s_u: float) -> float:
+        path = self.path
+        s = s_u % path.length if path.closed else s_u
+        b = self._prof_b
+        k = bisect.bisect_right(b, s) - 1
+        if k < 0:
+            k = 0
+        elif k > len(self._prof_c2) - 1:
+            k = len(self._prof_c2) - 1
+        v2 = self._prof_v2[k + 1] + 2.0 * self._a_plan * (b[k + 1] - s)
+        c2 = self._prof_c2[k]
+        return math.sqrt(c2 if c2 < v2 else max(v2, 0.0))
+
+    def command(self, x: float, y: float, yaw: float, dt_s: float | None = None) -> GuidanceCommand:
+        """The command for the (estimated) pose x, y (m), yaw (rad); advances the progress."""
+        cfg = self.config
+        dt = cfg.period_s if dt_s is None else dt_s
+        v_prev = self._v
+        w_prev = self._omega
+
+        if self._first:
+            window = cfg.acquire_window_m
+        else:
+            window = cfg.search_margin_m + 3.0 * abs(v_prev) * dt
+        lo = max(self._s_clear, self._s - window)
+        hi = min(self._s_stop, self._s + window)
+        s_u, e, psi_r, kappa = self._reference(x, y, lo, hi)
+
+        mode = self._mode
+        if (
+            mode == "drive"
+            and self._s_stop - s_u <= cfg.stop_tolerance_m
+            and v_prev <= cfg.creep_speed_m_s
+        ):
+            if self._stop_final:
+                mode = "finished"
+                s_u = self._s_stop
+            else:
+                self._s_clear = self._s_stop
+                self._s_stop, self._stop_final = self._next_stop(self._s_clear)
+                hi = min(self._s_stop, self._s_clear + window)
+                s_u, e, psi_r, kappa = self._reference(x, y, self._s_clear, hi)
+                mode = "pivot"
+                self._hold = self.path.point_at(self._s_clear)
+
+        ell = cfg.lookahead_min_m + cfg.lookahead_gain_s * v_prev
+        if ell > cfg.lookahead_max_m:
+            ell = cfg.lookahead_max_m
+        elif ell < cfg.lookahead_min_m:
+            ell = cfg.lookahead_min_m
+        epsi = wrap_angle(yaw - psi_r)
+        dpsi = wrap_angle(psi_r - math.atan2(e, ell) - yaw)
+        # Turns on the spot aim with the longest look-ahead: the aim is then insensitive to
+        # millimetres of offset, and once aligned the driving law never asks for another turn.
+        dpsi_spot = wrap_angle(psi_r - math.atan2(e, cfg.lookahead_max_m) - yaw)
+
+        if self._first:
+            self._first = False
+            if mode != "finished":
+                mode = "pivot" if abs(dpsi_spot) > cfg.align_tolerance_rad else "drive"
+                self._hold = None
+        elif mode == "drive" and abs(dpsi_spot) > cfg.pivot_threshold_rad:
+            mode = "pivot"
+            self._hold = None  # held where the vehicle has slowed down
+        elif (
+            mode == "pivot"
+            and abs(dpsi_spot) < cfg.align_tolerance_rad
+            and abs(w_prev) <= 2.0 * cfg.pivot_gain_1_s * cfg.align_tolerance_rad
+            and abs(v_prev) <= cfg.creep_speed_m_s
+        ):
+            mode = "drive"
+
+        # Speed.
+        a_up = cfg.max_accel_m_s2 * dt
+        a_down = cfg.max_decel_m_s2 * dt
+        if mode == "drive":
+            v_t = cfg.cruise_speed_m_s
+            v_prof = self._profile_speed(s_u)
+            if v_prof < v_t:
+                v_t = v_prof
+            # Brake on the distance left once the wheel loop's lag has been driven out.
+            d = self._s_stop - s_u - v_prev * cfg.wheel_lag_s
+            if d < math.inf:
+                v_brake = math.sqrt(2.0 * self._a_plan * max(d, 0.0))
+                if v_brake < cfg.creep_speed_m_s:
+                    v_brake = cfg.creep_speed_m_s
+                if v_brake * dt > d:
+                    v_brake = max(d, 0.0) / dt
+                if v_brake < v_t:
+                    v_t = v_brake
+            c = math.cos(dpsi)
+            v_t = v_t * c if c > 0.0 else 0.0
+        elif mode == "pivot" and v_prev <= cfg.creep_speed_m_s:
+            # Hold the pivot point along the heading: unequal wheels would walk the vehicle
+            # off the vertex while it turns.
+            if self._hold is None:
+                self._hold = (x, y)
+            hx, hy = self._hold
+            along = (hx - x) * math.cos(yaw) + (hy - y) * math.sin(yaw)
+            creep = cfg.creep_speed_m_s
+            v_t = min(max(cfg.pivot_hold_gain_1_s * along, -creep), creep)
+        else:
+            v_t = 0.0
+        v = min(max(v_t, v_prev - a_down), v_prev + a_up)
+        if v < 0.0 and mode != "pivot":
+            v = 0.0
+
+        # Yaw rate.
+        if mode == "finished":
+            w_t = 0.0
+        elif mode == "pivot" and abs(v) <= cfg.creep_speed_m_s:
+            # Likewise the heading still to turn once the lag has been driven out.
+            lead = dpsi_spot - w_prev * cfg.wheel_lag_s
+            mag = abs(lead)
+            w_t = min(
+                cfg.max_yaw_rate_rad_s,
+                math.sqrt(2.0 * cfg.planned_yaw_decel_fraction * cfg.max_yaw_accel_rad_s2 * mag),
+                cfg.pivot_gain_1_s * mag,
+            )
+            if lead < 0.0:
+                w_t = -w_t
+        else:
+            denom = 1.0 - kappa * e
+            if denom < 0.5:
+                denom = 0.5
+            w_t = v * (
+                kappa * math.cos(epsi) / denom
+                - ell / (ell * ell + e * e) * math.sin(epsi)
+                + cfg.heading_gain / ell * dpsi
+            )
+        da = cfg.max_yaw_accel_rad_s2 * dt
+        w = min(max(w_t, w_prev - da), w_prev + da)
+        w_max = cfg.max_yaw_rate_rad_s
+        if w > w_max:
+            w = w_max
+        elif w < -w_max:
+            w = -w_max
+
+        wheel = abs(v) + abs(w) * self._half_track
+        if wheel > cfg.max_wheel_speed_m_s:
+            scale = cfg.max_wheel_speed_m_s / wheel
+            v *= scale
+            w *= scale
+
+        self._v = v
+        self._omega = w
+        self._mode = mode
+        self._s = s_u
+        if s_u > self._progress:
+            self._progress = s_u
+        path = self.path
+        s_m = s_u % path.length if path.closed else s_u
+        return GuidanceCommand(
+            v_m_s=v,
+            omega_rad_s=w,
+            left_wheel_m_s=v - w * self._half_track,
+            right_wheel_m_s=v + w * self._half_track,
+            s_m=s_m,
+            cross_track_m=e,
+            progress_m=self._progress,
+            finished=mode == "finished" and v == 0.0 and w == 0.0,
+            heading_error_rad=dpsi_spot if mode == "pivot" else dpsi,
+            lookahead_m=ell,
+            mode=mode,
+        )

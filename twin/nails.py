@@ -1,0 +1,151 @@
+"""The magnetic-nail map: where the nails were meant to go, and where they are.
+
+By default a nail every ``spacing_m`` of path from ``first_at_m`` on (vendors lay one at least
+every metre; California PATH used 1.2 m); an explicit list of positions replaces that. Each nail
+lies off its surveyed position by a placement error drawn once per seed (1 mm, 1σ): the vehicle
+steers towards the map, the sensors see the floor.
+"""
+
+import math
+
+import numpy as np
+from pydantic import Field, field_validator
+
+from twin.frozen import FrozenModel
+from twin.paths import Path
+
+#: Side of the cells of the lookup grid, metres: larger than the sensor bar's reach.
+GRID_CELL_M = 0.25
+
+
+class NailSpec(FrozenModel):
+    """One surveyed nail."""
+
+    x_m: float = Field(ge=-1000.0, le=1000.0, description="Surveyed x position.")
+    y_m: float = Field(ge=-1000.0, le=1000.0, description="Surveyed y position.")
+
+
+class NailMapConfig(FrozenModel):
+    """The nails along the path and how their readings are used."""
+
+    spacing_m: float = Field(
+        1.0, ge=0.1, le=100.0, description="Nail spacing along the path (vendors: ≥ 1 m)."
+    )
+    first_at_m: float = Field(
+        0.5, ge=0.0, le=100.0, description="Arc length of the first nail from the path's start."
+    )
+    nails: tuple[NailSpec, ...] | None = Field(
+        None,
+        max_length=100_000,
+        description="An explicit nail map (ids are the positions in this list); replaces spacing.",
+    )
+    placement_sigma_m: float = Field(
+        0.001, ge=0.0, le=0.1, description="Nail placement error, 1σ per axis (assumed)."
+    )
+    association_radius_m: float = Field(
+        0.10,
+        gt=0.0,
+        le=1.0,
+        description="A reading is taken as the map nail nearest to where it was read, if this close.",
+    )
+    heading_fix: bool = Field(
+        True,
+        description=(
+            "Also fix the heading from the chord between two consecutive nail readings (the pose, "
+            "not only the position, that the paper's section 3 speaks of)."
+        ),
+    )
+    drift_rate_gain: float = Field(
+        0.5,
+        ge=0.0,
+        le=1.0,
+        description=(
+            "Share of the drift rate seen between two heading fixes that is learnt and removed "
+            "from then on (0: only the accumulated drift is removed at each fix)."
+        ),
+    )
+    heading_fix_max_gap_m: float = Field(
+        1.6,
+        gt=0.0,
+        le=100.0,
+        description="Longest travel between two readings that still gives a heading fix.",
+    )
+
+    @field_validator("nails")
+    @classmethod
+    def _distinct(cls, nails: tuple[NailSpec, ...] | None) -> tuple[NailSpec, ...] | None:
+        if nails is None:
+            return None
+        seen: dict[tuple[float, float], int] = {}
+        for index, nail in enumerate(nails):
+            key = (round(nail.x_m, 4), round(nail.y_m, 4))
+            if key in seen:
+                raise ValueError(
+                    f"nail {index} repeats nail {seen[key]} at ({nail.x_m}, {nail.y_m})"
+                )
+            seen[key] = index
+        return nails
+
+
+class NailMap:
+    """Surveyed and true nail positions, with a grid for finding the nails near a point."""
+
+    def __init__(self, config: NailMapConfig, path: Path, rng: np.random.Generator) -> None:
+        if config.nails is not None:
+            surveyed = np.array([[n.x_m, n.y_m] for n in config.nails], dtype=float).reshape(-1, 2)
+        else:
+            surveyed = path.points_every(config.spacing_m, config.first_at_m)
+        self.surveyed = surveyed
+        placement = rng.normal(0.0, config.placement_sigma_m, size=surveyed.shape)
+        self.true = surveyed + placement
+        self._grid = _grid(self.true)
+        self._surveyed_grid = _grid(surveyed)
+        self._surveyed_list = surveyed.tolist()
+        self._true_list = self.true.tolist()
+
+    def __len__(self) -> int:
+        return len(self._surveyed_list)
+
+    def near_true(self, x: float, y: float) -> list[int]:
+        """Indices of the nails whose true position lies in the grid cells around (x, y)."""
+        return _near(self._grid, x, y)
+
+    def near_surveyed(self, x: float, y: float) -> list[int]:
+        """Indices of the nails whose surveyed position lies in the grid cells around (x, y)."""
+        return _near(self._surveyed_grid, x, y)
+
+    def true_position(self, index: int) -> tuple[float, float]:
+        x, y = self._true_list[index]
+        return x, y
+
+    def surveyed_position(self, index: int) -> tuple[float, float]:
+        x, y = self._surveyed_list[index]
+        return x, y
+
+    def nearest_surveyed(self, x: float, y: float) -> tuple[int, float]:
+        """The surveyed nail nearest to (x, y) and its distance (−1, inf for an empty map)."""
+        if not self._surveyed_list:
+            return -1, math.inf
+        d2 = (self.surveyed[:, 0] - x) ** 2 + (self.surveyed[:, 1] - y) ** 2
+        index = int(np.argmin(d2))
+        return index, math.sqrt(float(d2[index]))
+
+
+def _grid(points: np.ndarray) -> dict[tuple[int, int], list[int]]:
+    grid: dict[tuple[int, int], list[int]] = {}
+    for index, (x, y) in enumerate(points.tolist()):
+        key = (math.floor(x / GRID_CELL_M), math.floor(y / GRID_CELL_M))
+        grid.setdefault(key, []).append(index)
+    return grid
+
+
+def _near(grid: dict[tuple[int, int], list[int]], x: float, y: float) -> list[int]:
+    cx = math.floor(x / GRID_CELL_M)
+    cy = math.floor(y / GRID_CELL_M)
+    found: list[int] = []
+    for i in (cx - 1, cx, cx + 1):
+        for j in (cy - 1, cy, cy + 1):
+            cell = grid.get((i, j))
+            if cell:
+                found.extend(cell)
+    return found

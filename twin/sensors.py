@@ -1,0 +1,201 @@
+"""Wheel encoders and the MEMS gyro of the inertial unit.
+
+Encoder: an incremental encoder on the motor shaft, ``counts_per_wheel_rev`` counts per wheel
+revolution after the gearbox. The count is the floor of the wheel angle in counts; the speed is
+estimated over a window of ``speed_window`` samples,
+
+    ω̂ = 2π/N · (c_k − c_{k−W}) / (W·dt)
+
+because at 0.5 m/s a 1920-count encoder gives about 3 counts per millisecond: a one-sample
+difference would be mostly quantisation.
+
+Gyro (PARAMETERS.md, MPU-6050/9250 class), sampled at ``sample_rate_hz``:
+
+    ω_meas = (1 + s)·ω + b + n,          n ~ N(0, (density·√fs)²)
+    b = b_turn_on + b_GM + b_injected,   b_GM,k+1 = e^{−dt/τ}·b_GM,k + σ_BI·√(1 − e^{−2dt/τ})·w
+
+with s the scale-factor error and b_turn_on the residual bias after start-up calibration, each
+drawn once per seed, and b_injected a user-injected drift: a step plus a ramp from the moment it
+was set. The inertial unit's angle (the paper's observation Z_k) is the integral of ω_meas, as an
+MPU's on-chip yaw would be.
+"""
+
+import math
+
+import numpy as np
+from pydantic import Field
+
+from twin.frozen import FrozenModel
+from twin.noise import NormalStream
+
+DEG = math.pi / 180.0
+
+
+class EncoderConfig(FrozenModel):
+    """The wheel encoders."""
+
+    counts_per_wheel_rev: int = Field(
+        1920,
+        ge=4,
+        le=10_000_000,
+        description="Counts per wheel revolution: 64 per motor revolution × 30:1 gear (Pololu 37D).",
+    )
+    speed_window: int = Field(
+        10,
+        ge=1,
+        le=1000,
+        description="Samples of the speed loop over which wheel speed is estimated (10 × 1 ms).",
+    )
+
+
+class Encoder:
+    """One wheel's incremental encoder: quantised count and windowed speed estimate."""
+
+    __slots__ = ("_counts_per_rad", "_history", "_index", "_rad_per_count", "_speed_gain", "count")
+
+    def __init__(self, config: EncoderConfig, dt: float) -> None:
+        self._counts_per_rad = config.counts_per_wheel_rev / (2.0 * math.pi)
+        self._rad_per_count = 1.0 / self._counts_per_rad
+        window = config.speed_window
+        self._speed_gain = self._rad_per_count / (window * dt)
+        self._history = [0] * window
+        self._index = 0
+        self.count = 0
+
+    def sample(self, wheel_angle_rad: float) -> float:
+        """Read the count at the current wheel angle; return the windowed speed in rad/s."""
+        count = math.floor(wheel_angle_rad * self._counts_per_rad)
+        self.count = count
+        history = self._history
+        index = self._index
+        oldest = history[index]
+        history[index] = count
+        index += 1
+        self._index = 0 if index == len(history) else index
+        return (count - oldest) * self._speed_gain
+
+    @property
+    def angle_rad(self) -> float:
+        """The wheel angle the count stands for."""
+        return self.count * self._rad_per_count
+
+
+class GyroDrift(FrozenModel):
+    """An injected gyro drift: a bias step plus a ramp, from the moment it is set."""
+
+    bias_dps: float = Field(0.0, ge=-50.0, le=50.0, description="Bias step in °/s.")
+    ramp_dps_per_s: float = Field(
+        0.0,
+        ge=-5.0,
+        le=5.0,
+        description="Bias ramp in °/s per second, from the moment of injection.",
+    )
+
+
+class GyroConfig(FrozenModel):
+    """The inertial unit's yaw-rate gyro (MEMS, MPU-6050/9250 class)."""
+
+    noise_density_dps_rt_hz: float = Field(
+        0.005, ge=0.0, le=1.0, description="Rate noise density, °/s/√Hz (MPU-6050/9250 datasheets)."
+    )
+    bias_instability_dph: float = Field(
+        4.6,
+        ge=0.0,
+        le=1000.0,
+        description="Gauss–Markov bias instability σ in °/h (AirSim ImuSimpleParams).",
+    )
+    bias_correlation_time_s: float = Field(
+        500.0, gt=0.0, le=1e6, description="Gauss–Markov correlation time τ (AirSim)."
+    )
+    turn_on_bias_sigma_dps: float = Field(
+        0.3,
+        ge=0.0,
+        le=20.0,
+        description=(
+            "1σ of the bias left at start-up, drawn once per seed, °/s. The default, 0.3 °/s, is an "
+            "uncalibrated or warming MEMS gyro: the drift the paper's conventional figures imply "
+            "(PARAMETERS.md). A gyro calibrated at start-up leaves about 0.02 °/s (the 'calibrated' "
+            "scenario)."
+        ),
+    )
+    scale_factor_sigma: float = Field(
+        0.01, ge=0.0, le=0.1, description="1σ of the scale-factor error, drawn once per seed (1 %)."
+    )
+    drift: GyroDrift = Field(
+        default_factory=GyroDrift, description="Drift injected from the start of the run."
+    )
+
+
+class Gyro:
+    """The yaw-rate gyro and the inertial unit's integrated angle."""
+
+    __slots__ = (
+        "_bias_rng",
+        "_drift_bias",
+        "_drift_ramp",
+        "_drift_start_s",
+        "_gm_decay",
+        "_gm_drive",
+        "_white_rng",
+        "_white_sigma",
+        "angle_rad",
+        "bias_gm",
+        "dt",
+        "last_white_rad_s",
+        "rate_rad_s",
+        "scale_factor_error",
+        "turn_on_bias",
+    )
+
+    def __init__(
+        self,
+        config: GyroConfig,
+        sample_rate_hz: float,
+        white: NormalStream,
+        bias_walk: NormalStream,
+        constants: np.random.Generator,
+    ) -> None:
+        self.dt = 1.0 / sample_rate_hz
+        self._white_rng = white
+        self._bias_rng = bias_walk
+        self._white_sigma = config.noise_density_dps_rt_hz * DEG * math.sqrt(sample_rate_hz)
+        decay = math.exp(-self.dt / config.bias_correlation_time_s)
+        sigma_bi = config.bias_instability_dph * DEG / 3600.0
+        self._gm_decay = decay
+        self._gm_drive = sigma_bi * math.sqrt(1.0 - decay * decay)
+        # Drawn in a fixed order from their own stream, so they never depend on anything else.
+        self.turn_on_bias = float(constants.normal(0.0, config.turn_on_bias_sigma_dps * DEG))
+        self.scale_factor_error = float(constants.normal(0.0, config.scale_factor_sigma))
+        self.bias_gm = float(constants.normal(0.0, sigma_bi))
+        self.angle_rad = 0.0
+        self.rate_rad_s = 0.0
+        self.last_white_rad_s = 0.0
+        self._drift_bias = 0.0
+        self._drift_ramp = 0.0
+        self._drift_start_s = 0.0
+        self.set_drift(config.drift, 0.0)
+
+    def set_drift(self, drift: GyroDrift, now_s: float) -> None:
+        """Inject a drift from ``now_s`` on (replacing any earlier one)."""
+        self._drift_bias = drift.bias_dps * DEG
+        self._drift_ramp = drift.ramp_dps_per_s * DEG
+        self._drift_start_s = now_s
+
+    def injected_bias(self, now_s: float) -> float:
+        """The injected part of the bias at ``now_s``, rad/s."""
+        return self._drift_bias + self._drift_ramp * (now_s - self._drift_start_s)
+
+    def bias(self, now_s: float) -> float:
+        """The whole bias at ``now_s``, rad/s (truth, for diagnostics)."""
+        return self.turn_on_bias + self.bias_gm + self.injected_bias(now_s)
+
+    def sample(self, true_rate_rad_s: float, now_s: float) -> float:
+        """Measure the mean true yaw rate over the last sample period; integrate the angle."""
+        bias = self.turn_on_bias + self.bias_gm + self.injected_bias(now_s)
+        white = self._white_sigma * self._white_rng.next()
+        self.last_white_rad_s = white
+        rate = (1.0 + self.scale_factor_error) * true_rate_rad_s + bias + white
+        self.bias_gm = self._gm_decay * self.bias_gm + self._gm_drive * self._bias_rng.next()
+        self.rate_rad_s = rate
+        self.angle_rad += rate * self.dt
+        return rate

@@ -1,0 +1,102 @@
+"""What the twin tells the world after a step: truth, dead reckoning and estimate side by side.
+
+Plain frozen dataclasses: the twin builds them, the server turns them into JSON schemas.
+"""
+
+from dataclasses import dataclass
+
+from twin.metrics import Metrics
+
+
+@dataclass(frozen=True, slots=True)
+class Pose:
+    """A pose on the floor: metres, yaw in radians counter-clockwise from +x (wrapped)."""
+
+    x_m: float
+    y_m: float
+    yaw_rad: float
+
+
+@dataclass(frozen=True, slots=True)
+class WheelState:
+    """One drive wheel: what the speed loop asked, what the encoder saw, what the wheel did."""
+
+    setpoint_rad_s: float
+    measured_rad_s: float
+    true_rad_s: float
+    voltage_v: float
+    current_a: float
+    kp: float
+    ki: float
+    kd: float
+
+
+@dataclass(frozen=True, slots=True)
+class FilterState:
+    """The heading filter's diagnostics at its last step."""
+
+    heading_rad: float
+    drift_rad: float
+    innovation_rad: float
+    innovation_variance_rad2: float
+    p_heading_rad2: float
+    p_cross_rad2: float
+    p_drift_rad2: float
+
+
+@dataclass(frozen=True, slots=True)
+class NailEvent:
+    """One pass of the sensor bar over a nail.
+
+    ``kind``: ``read`` (a reading that was used), ``clipped`` (a channel clipped or the offset lay
+    outside the calibrated range: not used), ``unmatched`` (no map nail near where it was read),
+    or ``missed`` (the estimate passed a map nail and the bar read nothing). ``delta_d_m`` is the
+    measured lateral offset of the nail in the bar frame (eq. 12, positive to the left);
+    ``correction_m`` the shift of the position estimate across the path and
+    ``heading_correction_rad`` the heading fix, both zero when nothing was applied.
+    """
+
+    t_s: float
+    kind: str
+    nail_id: int
+    nail_x_m: float
+    nail_y_m: float
+    delta_d_m: float
+    correction_m: float
+    heading_correction_rad: float
+    estimate_before: Pose
+    estimate_after: Pose
+    true_bar_offset_m: float
+
+
+@dataclass(frozen=True, slots=True)
+class Snapshot:
+    """The state of the twin after a step."""
+
+    step: int
+    t_s: float
+    seed: int
+    mode: str
+    heading_filter: bool
+    fuzzy_pid: bool
+    nail_correction: bool
+    true_pose: Pose
+    dead_reckoning: Pose
+    estimate: Pose
+    true_yaw_rad: float
+    filtered_yaw_rad: float
+    inertial_yaw_rad: float
+    gyro_bias_rad_s: float
+    injected_drift_rad_s: float
+    left: WheelState
+    right: WheelState
+    filter: FilterState
+    v_cmd_m_s: float
+    omega_cmd_rad_s: float
+    progress_m: float
+    cross_track_m: float
+    ref_x_m: float
+    ref_y_m: float
+    finished: bool
+    metrics: Metrics
+    nail_events: tuple[NailEvent, ...]

@@ -1,0 +1,117 @@
+"""The true motion of the vehicle: differential-drive kinematics with systematic and random
+odometry errors.
+
+Each drive wheel rolls a ground distance ΔL = r_i·Δφ_i + ε_i, where r_i is that wheel's true
+radius and ε_i the random slip. The vehicle moves (paper eq. 1 in the twin's frame)
+
+    Δs = (ΔL_R + ΔL_L)/2,    Δψ = (ΔL_R − ΔL_L)/D_true
+
+and the pose advances along the mean heading of the step (exact for a constant-curvature step to
+second order). The odometry of the navigation system assumes the nominal radius r and track D;
+the truth differs from it by Borenstein's two systematic errors (UMBmark):
+
+    E_d = D_R/D_L  →  r_L = 2r/(E_d + 1),  r_R = 2r·E_d/(E_d + 1)
+    E_b            →  D_true = E_b·D
+
+and by the non-systematic slip, a variance that grows with the distance each wheel rolls,
+ε_i ~ N(0, σ²·|r_i·Δφ_i|).
+"""
+
+import math
+
+from pydantic import Field
+
+from twin.frozen import FrozenModel
+from twin.noise import NormalStream
+
+
+class VehicleConfig(FrozenModel):
+    """Geometry, mass and odometry errors of the AGV."""
+
+    wheel_radius_m: float = Field(0.05, gt=0.0, le=1.0, description="Drive wheel radius (assumed).")
+    track_width_m: float = Field(
+        0.30, gt=0.0, le=5.0, description="Distance D between the drive wheels (assumed)."
+    )
+    mass_kg: float = Field(10.0, gt=0.0, le=5000.0, description="Vehicle mass (assumed).")
+    wheel_diameter_ratio: float = Field(
+        1.001,
+        ge=0.9,
+        le=1.1,
+        description="E_d = D_R/D_L, the unequal wheel diameters (UMBmark; PARAMETERS: 1 ± 0.002).",
+    )
+    track_width_ratio: float = Field(
+        1.005,
+        ge=0.9,
+        le=1.1,
+        description="E_b, true over nominal effective track width (UMBmark; PARAMETERS: 1 ± 0.01).",
+    )
+    slip_variance_m2_per_m: float = Field(
+        2e-6,
+        ge=0.0,
+        le=1e-2,
+        description=(
+            "Random slip: variance of each wheel's rolled distance per metre it rolls, m²/m "
+            "(assumed: 1.4 mm/√m per wheel, a smooth workshop floor). PARAMETERS.md's 1e-4 m per "
+            "metre, read per wheel, would make the odometric heading wander 2.7°/√m."
+        ),
+    )
+
+    @property
+    def wheel_load_inertia_kgm2(self) -> float:
+        """Each wheel's share of the vehicle's inertia, m/2·r², seen at the wheel."""
+        return 0.5 * self.mass_kg * self.wheel_radius_m**2
+
+
+class VehicleTruth:
+    """The vehicle's true pose, advanced from the wheels' true rotations."""
+
+    __slots__ = (
+        "_slip_left",
+        "_slip_right",
+        "_slip_sigma2",
+        "distance_m",
+        "r_left",
+        "r_right",
+        "track_m",
+        "x",
+        "y",
+        "yaw",
+    )
+
+    def __init__(
+        self,
+        config: VehicleConfig,
+        slip_left: NormalStream,
+        slip_right: NormalStream,
+        x: float,
+        y: float,
+        yaw: float,
+    ) -> None:
+        e_d = config.wheel_diameter_ratio
+        self.r_left = 2.0 * config.wheel_radius_m / (e_d + 1.0)
+        self.r_right = 2.0 * config.wheel_radius_m * e_d / (e_d + 1.0)
+        self.track_m = config.track_width_m * config.track_width_ratio
+        self._slip_sigma2 = config.slip_variance_m2_per_m
+        self._slip_left = slip_left
+        self._slip_right = slip_right
+        self.x = x
+        self.y = y
+        self.yaw = yaw
+        self.distance_m = 0.0
+
+    def move(self, dphi_left: float, dphi_right: float) -> float:
+        """Roll the wheels by the given angles; return the heading change Δψ."""
+        roll_left = self.r_left * dphi_left
+        roll_right = self.r_right * dphi_right
+        sigma2 = self._slip_sigma2
+        # Both streams are drawn every step, moving or not, so the noise stays aligned in time.
+        roll_left += math.sqrt(sigma2 * abs(roll_left)) * self._slip_left.next()
+        roll_right += math.sqrt(sigma2 * abs(roll_right)) * self._slip_right.next()
+        ds = 0.5 * (roll_left + roll_right)
+        dyaw = (roll_right - roll_left) / self.track_m
+        mid = self.yaw + 0.5 * dyaw
+        self.x += ds * math.cos(mid)
+        self.y += ds * math.sin(mid)
+        self.yaw += dyaw
+        self.distance_m += abs(ds)
+        return dyaw
