@@ -101,6 +101,7 @@ class Twin:
         self._nav_every = rates.navigation_every
         self._guide_every = rates.guidance_every
         self._nav_dt = rates.navigation_dt_s
+        self._guide_dt = rates.guidance_dt_s
         self._k = 0
 
         self.path = Path(cfg.path)
@@ -154,7 +155,7 @@ class Twin:
         self._drift = cfg.gyro.drift
         self._gyro_offset = 0.0
         self._drift_rate = 0.0
-        self._last_fix_t = math.nan
+        self._last_fix_t = 0.0
         self._yaw_at_nav = yaw0
         self._filter = HeadingFilter(cfg.heading_filter, self._nav_dt, yaw0)
 
@@ -171,7 +172,9 @@ class Twin:
         self._bar_reach2 = cfg.magnets.active_window_m**2
         self._bar_samples: dict[int, _BarSample] = {}
         self._bar_stamp = 0
-        self._last_fix: _NailFix | None = None
+        # The start pose is known (the vehicle is set down on the path's start), so it serves
+        # as the first fix: the first nail already gives a heading fix.
+        self._last_fix: _NailFix | None = self._start_fix(x0, y0, yaw0)
         self._watched: dict[int, list[float]] = {}
 
         self._follower = PathFollower(cfg.guidance, self.path, vehicle.track_width_m)
@@ -183,6 +186,11 @@ class Twin:
         self._apply_mode(cfg.mode)
         self._guide()
         return self.snapshot()
+
+    def _start_fix(self, x: float, y: float, yaw: float) -> _NailFix:
+        bar_x = x + self.config.magnets.bar_forward_offset_m * math.cos(yaw)
+        bar_y = y + self.config.magnets.bar_forward_offset_m * math.sin(yaw)
+        return _NailFix(-1, 0.0, bar_x, bar_y, bar_x, bar_y)
 
     def set_mode(self, mode: ModeConfig) -> None:
         """Switch improvements on or off while running."""
@@ -405,7 +413,13 @@ class Twin:
             measured = math.atan2(bar_y - last.bar_y, bar_x - last.bar_x)
             estimated = math.atan2(est_bar_y - last.est_bar_y, est_bar_x - last.est_bar_x)
             delta = wrap_angle(measured - estimated)
+            yaw_before = self._est_yaw
             heading_correction = self._fix_heading(delta)
+            # The bar was measured, the axle is inferred from it: turn the axle's estimate
+            # about the bar by the heading change, so the bar stays where the nail put it.
+            a = self._bar_offset
+            self._est_x += a * (math.cos(yaw_before) - math.cos(self._est_yaw))
+            self._est_y += a * (math.sin(yaw_before) - math.sin(self._est_yaw))
             if math.isfinite(self._last_fix_t) and t > self._last_fix_t:
                 # The estimate was high by −δ after (t − t_last) of drift: learn that rate.
                 self._drift_rate -= nails_cfg.drift_rate_gain * delta / (t - self._last_fix_t)
@@ -503,7 +517,7 @@ class Twin:
     # ------------------------------------------------------------------------------ guidance
 
     def _guide(self) -> None:
-        command = self._follower.command(self._est_x, self._est_y, self._est_yaw)
+        command = self._follower.command(self._est_x, self._est_y, self._est_yaw, self._guide_dt)
         self._command = command
         self._setpoint_left = command.left_wheel_m_s / self._r_nominal
         self._setpoint_right = command.right_wheel_m_s / self._r_nominal

@@ -70,6 +70,7 @@ class VehicleTruth:
         "_slip_right",
         "_slip_sigma2",
         "distance_m",
+        "last_slip_draws",
         "r_left",
         "r_right",
         "track_m",
@@ -98,6 +99,7 @@ class VehicleTruth:
         self.y = y
         self.yaw = yaw
         self.distance_m = 0.0
+        self.last_slip_draws = (0.0, 0.0)
 
     def move(self, dphi_left: float, dphi_right: float) -> float:
         """Roll the wheels by the given angles; return the heading change Δψ."""
@@ -105,8 +107,11 @@ class VehicleTruth:
         roll_right = self.r_right * dphi_right
         sigma2 = self._slip_sigma2
         # Both streams are drawn every step, moving or not, so the noise stays aligned in time.
-        roll_left += math.sqrt(sigma2 * abs(roll_left)) * self._slip_left.next()
-        roll_right += math.sqrt(sigma2 * abs(roll_right)) * self._slip_right.next()
+        draw_left = self._slip_left.next()
+        draw_right = self._slip_right.next()
+        self.last_slip_draws = (draw_left, draw_right)
+        roll_left += math.sqrt(sigma2 * abs(roll_left)) * draw_left
+        roll_right += math.sqrt(sigma2 * abs(roll_right)) * draw_right
         ds = 0.5 * (roll_left + roll_right)
         dyaw = (roll_right - roll_left) / self.track_m
         mid = self.yaw + 0.5 * dyaw
