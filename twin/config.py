@@ -68,10 +68,14 @@ class RatesConfig(FrozenModel):
         description="Base step: motor physics and the wheel-speed loop (1 kHz, PARAMETERS.md).",
     )
     navigation_every: int = Field(
-        5,
+        10,
         ge=1,
         le=1000,
-        description="Base steps per gyro sample, heading-filter step and nail-sensor read (200 Hz).",
+        description=(
+            "Base steps per gyro sample, heading-filter step and sensor-bar read: 100 Hz, within "
+            "the 100–200 Hz of an MPU's filtered output; at 0.5 m/s the bar moves 5 mm between "
+            "reads, small beside the 45 mm width of a nail's field."
+        ),
     )
     guidance_every: int = Field(
         20,

@@ -41,21 +41,22 @@ class HeadingFilterConfig(FrozenModel):
         ),
     )
     q_heading_rad2: float = Field(
-        1e-7,
+        2e-7,
         ge=0.0,
         le=1.0,
         description=(
             "Process noise of the odometric heading per step, rad². Wheel slip of 2e-6 m² per metre "
-            "per wheel over a 2.5 mm step on a 0.30 m track gives 2·2e-6·0.0025/0.3² ≈ 1.1e-7."
+            "per wheel over a 5 mm step (10 ms at 0.5 m/s) on a 0.30 m track gives "
+            "2·2e-6·0.005/0.3² ≈ 2.2e-7."
         ),
     )
     q_drift_rad2: float = Field(
-        1e-9,
+        3e-9,
         ge=0.0,
         le=1.0,
         description=(
             "Process noise of the inertial unit's drift per step, rad²: a 0.3 °/s bias moves the "
-            "drift by 2.6e-5 rad in 5 ms, so (2.6e-5)² ≈ 7e-10."
+            "drift by 5.2e-5 rad in 10 ms, so (5.2e-5)² ≈ 3e-9."
         ),
     )
     r_gyro_angle_rad2: float = Field(

@@ -317,7 +317,10 @@ class SensorBar:
         "_max_code",
         "_mid",
         "_noise",
+        "_offset_left",
+        "_offset_right",
         "_rng",
+        "_sensor_lateral",
         "_sensor_y",
         "config",
         "offsets_gauss",
@@ -335,6 +338,9 @@ class SensorBar:
         self._max_code = float(2**config.adc_bits - 1)
         self._clip = config.clip_gauss
         self._noise = config.noise_sigma_gauss
+        self._offset_left = float(self.offsets_gauss[0])
+        self._offset_right = float(self.offsets_gauss[1])
+        self._sensor_lateral = config.sensor_lateral_m
 
     def true_fields_gauss(
         self, nail_offsets_body: npt.ArrayLike, moments_am2: npt.ArrayLike | None = None
@@ -368,19 +374,52 @@ class SensorBar:
         fields = self.true_fields_gauss(nail_offsets_body, moments_am2) + self.offsets_gauss
         if self._noise > 0.0:
             fields = fields + (self._rng if rng is None else rng).normal(0.0, self._noise, size=2)
-        clipped = np.abs(fields) > self._clip
-        fields = np.clip(fields, -self._clip, self._clip)
-        codes = np.rint((self._mid + self._gain * fields) / self._lsb)
-        clipped |= (codes <= 0.0) | (codes >= self._max_code)
-        volts = np.clip(codes, 0.0, self._max_code) * self._lsb
-        f1, f2 = float(fields[0]), float(fields[1])
+        return self._output(float(fields[0]), float(fields[1]))
+
+    def read_near(
+        self, nails: list[tuple[float, float]], noise_left: float, noise_right: float
+    ) -> BarReading:
+        """One sample, as :meth:`read`, for a few nails of the configured moment, in plain floats.
+
+        ``nails``: (along, lateral) of each nail in the bar frame, m. ``noise_left`` and
+        ``noise_right``: standard normal draws for the two channels' read noise. The twin reads
+        at 200 Hz while a nail is near; this path spares it the array work of :meth:`read`.
+        """
+        k = MU0_OVER_4PI * self.config.moment_am2 * GAUSS_PER_TESLA
+        h2 = self._depth * self._depth
+        y_left, y_right = self._sensor_lateral
+        f1 = self._offset_left + self._noise * noise_left
+        f2 = self._offset_right + self._noise * noise_right
+        for along, lateral in nails:
+            a2h2 = along * along + h2
+            dy = lateral - y_left
+            r2 = a2h2 + dy * dy
+            f1 += k * (3.0 * h2 - r2) / (r2 * r2 * math.sqrt(r2))
+            dy = lateral - y_right
+            r2 = a2h2 + dy * dy
+            f2 += k * (3.0 * h2 - r2) / (r2 * r2 * math.sqrt(r2))
+        return self._output(f1, f2)
+
+    def _output(self, f1: float, f2: float) -> BarReading:
+        """Clip each channel at the field range, then the output chain and the ADC."""
+        clip = self._clip
+        clipped_1 = abs(f1) > clip
+        clipped_2 = abs(f2) > clip
+        f1 = min(max(f1, -clip), clip)
+        f2 = min(max(f2, -clip), clip)
+        lsb = self._lsb
+        top = self._max_code
+        code_1 = round((self._mid + self._gain * f1) / lsb)
+        code_2 = round((self._mid + self._gain * f2) / lsb)
+        clipped_1 = clipped_1 or code_1 <= 0 or code_1 >= top
+        clipped_2 = clipped_2 or code_2 <= 0 or code_2 >= top
         return BarReading(
             field_left_gauss=f1,
             field_right_gauss=f2,
-            u1_v=float(volts[0]),
-            u2_v=float(volts[1]),
-            clipped_left=bool(clipped[0]),
-            clipped_right=bool(clipped[1]),
+            u1_v=min(max(code_1, 0), top) * lsb,
+            u2_v=min(max(code_2, 0), top) * lsb,
+            clipped_left=clipped_1,
+            clipped_right=clipped_2,
             sum_gauss=f1 + f2,
         )
 

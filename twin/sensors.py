@@ -9,7 +9,7 @@ estimated over a window of ``speed_window`` samples,
 because at 0.5 m/s a 1920-count encoder gives about 3 counts per millisecond: a one-sample
 difference would be mostly quantisation.
 
-Gyro (PARAMETERS.md, MPU-6050/9250 class), sampled at ``sample_rate_hz``:
+Gyro (PARAMETERS.md, MPU-6050/9250 class), sampled at the navigation rate (100 Hz by default):
 
     ω_meas = (1 + s)·ω + b + n,          n ~ N(0, (density·√fs)²)
     b = b_turn_on + b_GM + b_injected,   b_GM,k+1 = e^{−dt/τ}·b_GM,k + σ_BI·√(1 − e^{−2dt/τ})·w

@@ -29,14 +29,12 @@ source, and no source draws a different number of samples in one mode than in an
 import math
 from dataclasses import dataclass
 
-import numpy as np
-
 from twin.config import ModeConfig, TwinConfig
 from twin.control import FuzzyPid, IncrementalPid
 from twin.frames import dead_reckoning_step, wrap_angle
 from twin.guidance import GuidanceCommand, PathFollower
 from twin.heading_filter import HeadingFilter
-from twin.magnets import BarReading, NailDetector, SensorBar, calibrate, nail_offsets_in_bar
+from twin.magnets import BarReading, NailDetector, SensorBar, calibrate
 from twin.metrics import MetricsAccumulator
 from twin.motor import DcMotor
 from twin.nails import NailMap
@@ -165,7 +163,7 @@ class Twin:
 
         self.nail_map = NailMap(cfg.nails, self.path, gens["nail_placement"])
         self._bar = SensorBar(cfg.magnets, gens["magnet_offsets"])
-        self._bar_noise = gens["magnet_read"]
+        self._bar_noise = NormalStream(gens["magnet_read"])
         self.calibration = calibrate(self._bar, cfg.magnets, gens["magnet_calibration"])
         self._detector = NailDetector.from_config(cfg.magnets)
         self._bar_offset = cfg.magnets.bar_forward_offset_m
@@ -334,29 +332,30 @@ class Twin:
         # plain floats spares the array work of a reading.
         reach2 = self._bar_reach2
         nail_map = self.nail_map
-        near = []
+        near: list[tuple[float, float]] = []
+        nearest_d2 = math.inf
+        nearest_lateral = math.nan
         for index in nail_map.near_true(bar_x, bar_y):
             nx, ny = nail_map.true_position(index)
-            if (nx - bar_x) ** 2 + (ny - bar_y) ** 2 <= reach2:
-                near.append(index)
-        offsets = (
-            nail_offsets_in_bar(
-                nail_map.true[near], truth.x, truth.y, truth.yaw, self.config.magnets
-            )
-            if near
-            else None
-        )
-        if offsets is None or offsets.shape[0] == 0:
+            dx = nx - bar_x
+            dy = ny - bar_y
+            d2 = dx * dx + dy * dy
+            if d2 <= reach2:
+                lateral = -s * dx + c * dy
+                near.append((c * dx + s * dy, lateral))
+                if d2 < nearest_d2:
+                    nearest_d2, nearest_lateral = d2, lateral
+        if not near:
             finished = self._detector.flush()
             if finished is not None:
                 self._on_nail_pass(finished.reading, int(finished.stamp), t)
             return
-        reading = self._bar.read(offsets, rng=self._bar_noise)
+        noise = self._bar_noise
+        reading = self._bar.read_near(near, noise.next(), noise.next())
         self._bar_stamp += 1
         stamp = self._bar_stamp
-        nearest = int(np.argmin(offsets[:, 0] ** 2 + offsets[:, 1] ** 2))
         self._bar_samples[stamp] = _BarSample(
-            self._est_x, self._est_y, self._est_yaw, self._odometer, float(offsets[nearest, 1])
+            self._est_x, self._est_y, self._est_yaw, self._odometer, nearest_lateral
         )
         finished = self._detector.update(reading, float(stamp))
         if finished is not None:
