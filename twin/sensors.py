@@ -125,6 +125,24 @@ class GyroConfig(FrozenModel):
         default_factory=GyroDrift, description="Drift injected from the start of the run."
     )
 
+    @classmethod
+    def profile(cls, name: str) -> "GyroConfig":
+        """A named gyro: ``uncalibrated`` (the default, the drift the paper's conventional
+        figures imply) or ``calibrated`` (bias measured at standstill before the run)."""
+        try:
+            return cls.model_validate(GYRO_PROFILES[name])
+        except KeyError:
+            raise ValueError(
+                f"unknown gyro profile {name!r}; known: {sorted(GYRO_PROFILES)}"
+            ) from None
+
+
+#: Named gyro configurations (PARAMETERS.md, "What decides the numbers").
+GYRO_PROFILES: dict[str, dict[str, float]] = {
+    "uncalibrated": {"turn_on_bias_sigma_dps": 0.3},
+    "calibrated": {"turn_on_bias_sigma_dps": 0.02},
+}
+
 
 class Gyro:
     """The yaw-rate gyro and the inertial unit's integrated angle."""

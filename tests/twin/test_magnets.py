@@ -372,3 +372,42 @@ def test_read_never_exceeds_the_clip(
     beyond = np.abs(truth) > clip + np.abs(bar.offsets_gauss) + 10.0 * noise
     assert not beyond[0] or reading.clipped_left
     assert not beyond[1] or reading.clipped_right
+
+
+def test_read_near_equals_read() -> None:
+    """The twin's scalar fast path gives the same reading as the array path."""
+    config = MagnetConfig()
+    noise = np.random.default_rng(5).standard_normal(2)
+    nails = [(0.004, 0.012), (0.09, -0.03)]
+    fast = SensorBar(config, np.random.default_rng(1)).read_near(nails, noise[0], noise[1])
+    slow_bar = SensorBar(config, np.random.default_rng(1))
+
+    class Fixed:
+        def normal(self, loc: float, scale: float, size: int) -> np.ndarray:
+            return loc + scale * noise[:size]
+
+    slow = slow_bar.read(np.array(nails), rng=Fixed())  # type: ignore[arg-type]
+    assert fast.u1_v == slow.u1_v and fast.u2_v == slow.u2_v
+    assert fast.field_left_gauss == pytest.approx(slow.field_left_gauss, abs=1e-12)
+    assert fast.clipped == slow.clipped
+
+
+@pytest.mark.parametrize("offset_mm", [20.0, 24.0, 28.0, -22.0, -27.0])
+def test_sweep_table_reads_beyond_the_linear_range(offset_mm: float) -> None:
+    config = MagnetConfig()
+    bar = SensorBar(config, np.random.default_rng(2))
+    calibration = calibrate(bar, config, np.random.default_rng(3))
+    assert calibration.linear_range_m < abs(offset_mm) / 1000 < calibration.table_range_m
+    reading = bar.read(np.array([[0.0, offset_mm / 1000]]))
+    lateral = calibration.lateral_offset(reading)
+    assert lateral.clipped and not lateral.in_range
+    assert lateral.usable_delta_d_m == pytest.approx(offset_mm / 1000, abs=1.5e-3)
+
+
+def test_far_ghost_is_not_read_from_the_table() -> None:
+    config = MagnetConfig()
+    bar = SensorBar(config, np.random.default_rng(2))
+    calibration = calibrate(bar, config, np.random.default_rng(3))
+    for offset in (0.045, 0.055, -0.05):
+        lateral = calibration.lateral_offset(bar.read(np.array([[0.0, offset]])))
+        assert math.isnan(lateral.usable_delta_d_m)

@@ -3,6 +3,7 @@
 import math
 
 import numpy as np
+import pytest
 
 from twin.noise import NormalStream
 from twin.sensors import DEG, Encoder, EncoderConfig, Gyro, GyroConfig, GyroDrift
@@ -80,3 +81,10 @@ def test_gauss_markov_bias_is_stationary_at_sigma() -> None:
             gyro.sample(0.0, k * 0.005)
         finals.append(gyro.bias_gm)
     assert math.isclose(float(np.std(finals)), sigma_dph * DEG / 3600, rel_tol=0.15)
+
+
+def test_named_gyro_profiles() -> None:
+    assert GyroConfig.profile("uncalibrated") == GyroConfig()
+    assert GyroConfig.profile("calibrated").turn_on_bias_sigma_dps == 0.02
+    with pytest.raises(ValueError, match="unknown gyro profile"):
+        GyroConfig.profile("warm")
