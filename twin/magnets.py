@@ -183,18 +183,19 @@ class MagnetConfig(FrozenModel):
         "reading, m; beyond it its field is below 0.05 gauss (assumed).",
     )
     calibration_span_m: float = Field(
-        0.040,
+        0.060,
         gt=0.0,
         le=0.5,
         description="The calibration jig sweeps the nail across ±this lateral offset, m "
-        "(assumed; covers the differential's extremum at ±31 mm).",
+        "(assumed; covers the differential's extremum at ±31 mm and the far branch beyond it, "
+        "whose readings mimic nearer ones).",
     )
     calibration_points: int = Field(
-        161,
+        241,
         ge=11,
         le=100_001,
         description="Number of evenly spaced lateral offsets in the calibration sweep "
-        "(assumed; 161 over ±40 mm is a 0.5 mm step).",
+        "(assumed; 241 over ±60 mm is a 0.5 mm step).",
     )
     calibration_samples_per_point: int = Field(
         4,
@@ -210,12 +211,13 @@ class MagnetConfig(FrozenModel):
         "a 1 mm budget, the rest left to noise, quantisation and nail placement).",
     )
     sum_tolerance_fraction: float = Field(
-        0.1,
+        0.05,
         gt=0.0,
         le=1.0,
         description="A reading is in range only if its summed field is within this fraction of "
         "the calibrated sum at the estimated offset (assumed; rejects nails beyond the "
-        "differential's extremum, whose sum is 18 % or more too low).",
+        "differential's extremum, whose sum is 18 % or more too low within the linear range; "
+        "noise and a 2.5 mm along-track miss move the sum by under 1 %).",
     )
 
     @model_validator(mode="after")
@@ -460,12 +462,16 @@ class LateralReading:
     ΔU still grows with the offset, the offset read off the calibration sweep itself (the
     curve, not eq. 12's line), when no channel clipped and the summed field agrees; NaN
     otherwise. It widens the bar's capture range from the linear ±18 mm to about ±30 mm.
+    ``ambiguous``: the table reading lies beyond the calibration's unambiguous range (about
+    ±22 mm), where a nail beyond the extremum (31–40 mm) can read the same: the true offset is
+    at least this large, on this side, but may be larger.
     """
 
     delta_d_m: float
     clipped: bool
     in_range: bool
     table_delta_d_m: float = math.nan
+    ambiguous: bool = False
 
     @property
     def usable_delta_d_m(self) -> float:
@@ -496,6 +502,14 @@ class Calibration(FrozenModel):
     )
     sum_tolerance_fraction: float = Field(
         0.1, gt=0.0, le=1.0, description="Allowed relative disagreement of the summed field."
+    )
+    unambiguous_range_m: float = Field(
+        0.0,
+        ge=0.0,
+        description=(
+            "Half-width of the span where no nail beyond the differential's extremum reads like "
+            "a nail inside it, m; a table reading beyond it is ambiguous."
+        ),
     )
     sweep_offsets_m: tuple[float, ...] = Field(
         (),
@@ -557,6 +571,7 @@ class Calibration(FrozenModel):
             clipped=clipped,
             in_range=not clipped and consistent,
             table_delta_d_m=table_d,
+            ambiguous=abs(table_d) > self.unambiguous_range_m,
         )
 
 
@@ -603,16 +618,28 @@ def calibrate(bar: SensorBar, config: MagnetConfig, rng: np.random.Generator) ->
         raise ValueError("calibration found no linear span: check the sweep and the tolerance")
     k, c, a, worst = best
     inside = np.abs(offsets_m) <= a + 1e-12
-    # The monotonic span: grow symmetrically from the centre while ΔU keeps its direction.
+    # The table: grow symmetrically from the centre while ΔU keeps its direction (up to the
+    # extremum). Its unambiguous part ends where an offset on the far branch beyond the
+    # extremum gives the same ΔU with a summed field the sum check could take for this one's.
     sign = 1.0 if du[-1] > du[0] else -1.0
     monotonic = inside.copy()
+    unambiguous = a
+    lookalike_seen = False
     for width in half_widths:
         span = np.abs(offsets_m) <= width + 1e-12
-        if np.count_nonzero(span) >= 3 and np.all(sign * np.diff(du[span]) > 0.0):
-            monotonic = span
-        elif width > a:
-            break
+        if np.count_nonzero(span) < 3 or not np.all(sign * np.diff(du[span]) > 0.0):
+            if width > a:
+                break
+            continue
+        monotonic = span
+        if width > a and not lookalike_seen:
+            lookalike_seen = _has_lookalike(
+                offsets_m, du, total, width, 2.0 * config.sum_tolerance_fraction
+            )
+            if not lookalike_seen:
+                unambiguous = float(width)
     return Calibration(
+        unambiguous_range_m=unambiguous,
         sweep_offsets_m=tuple(float(v) for v in offsets_m[monotonic]),
         sweep_delta_u_v=tuple(float(v) for v in du[monotonic]),
         sweep_sum_gauss=tuple(float(v) for v in total[monotonic]),
@@ -624,6 +651,25 @@ def calibrate(bar: SensorBar, config: MagnetConfig, rng: np.random.Generator) ->
         sum_profile_gauss=tuple(float(v) for v in total[inside]),
         sum_tolerance_fraction=config.sum_tolerance_fraction,
     )
+
+
+def _has_lookalike(
+    offsets_m: FloatArray, du: FloatArray, total: FloatArray, width: float, margin: float
+) -> bool:
+    """Whether a far offset (beyond all with |d| <= width) mimics the edge of ±width.
+
+    A far offset mimics an edge point when its ΔU lies between the edge point's and the next
+    sweep point's inward, and its summed field is within ``margin`` of the edge point's.
+    """
+    for edge in (width, -width):
+        i = int(np.argmin(np.abs(offsets_m - edge)))
+        inward = i - 1 if edge > 0 else i + 1
+        lo, hi = sorted((du[i], du[inward]))
+        far = (np.abs(offsets_m) > width + 1e-12) & (np.sign(offsets_m) == np.sign(edge))
+        same = far & (du >= lo - 1e-12) & (du <= hi + 1e-12)
+        if np.any(np.abs(total[same] - total[i]) <= margin * abs(total[i])):
+            return True
+    return False
 
 
 @dataclass(frozen=True, slots=True)

@@ -55,21 +55,37 @@ class NailMapConfig(FrozenModel):
             "not only the position, that the paper's section 3 speaks of)."
         ),
     )
-    drift_rate_gain: float = Field(
+    drift_learning_gain: float = Field(
         0.5,
         ge=0.0,
         le=1.0,
         description=(
-            "Share of the drift rate seen between two heading fixes that is learnt and removed "
-            "from then on (0: only the accumulated drift is removed at each fix)."
+            "Share of the heading error found at a heading fix that is explained, and removed "
+            "from then on, as a gyro bias (error per second since the last fix) and a "
+            "scale-factor error (error per radian turned since it), by a normalised "
+            "least-mean-squares step (0: only the accumulated drift is removed at each fix)."
         ),
     )
-    heading_fix_max_gap_m: float = Field(
-        1.6,
-        gt=0.0,
-        le=100.0,
-        description="Longest travel between two readings that still gives a heading fix.",
+    learn_scale_factor: bool = Field(
+        True,
+        description="Learn the gyro's scale-factor error at the fixes, not only its bias.",
     )
+    heading_fix_max_gap_m: float | None = Field(
+        None,
+        gt=0.0,
+        le=1000.0,
+        description=(
+            "Longest travel between two readings that still gives a heading fix; by default "
+            "1.6 nail spacings, so that one missed nail ends the chord."
+        ),
+    )
+
+    @property
+    def heading_fix_gap_m(self) -> float:
+        """The longest chord a heading fix is taken over, m."""
+        if self.heading_fix_max_gap_m is not None:
+            return self.heading_fix_max_gap_m
+        return 1.6 * self.spacing_m
 
     @field_validator("nails")
     @classmethod

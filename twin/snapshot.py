@@ -48,7 +48,9 @@ class FilterState:
 class NailEvent:
     """One pass of the sensor bar over a nail.
 
-    ``kind``: ``read`` (a reading that was used), ``clipped`` (a channel clipped or the offset lay
+    ``kind``: ``read`` (a reading that was used), ``ambiguous`` (used, but read beyond the
+    sensor pair's unambiguous range, where a nail farther out would read alike: the bar is
+    near the edge of its reach), ``clipped`` (a channel clipped or the offset lay
     outside the calibrated range: not used), ``unmatched`` (no map nail near where it was read),
     or ``missed`` (the estimate passed a map nail and the bar read nothing). ``delta_d_m`` is the
     measured lateral offset of the nail in the bar frame (eq. 12, positive to the left);

@@ -152,8 +152,11 @@ class Twin:
         )
         self._drift = cfg.gyro.drift
         self._gyro_offset = 0.0
-        self._drift_rate = 0.0
+        # The gyro errors learnt at the nails: bias (rad/s) and scale-factor error.
+        self._bias_estimate = 0.0
+        self._scale_estimate = 0.0
         self._last_fix_t = 0.0
+        self._last_fix_gyro_angle = 0.0
         self._yaw_at_nav = yaw0
         self._filter = HeadingFilter(cfg.heading_filter, self._nav_dt, yaw0)
 
@@ -233,7 +236,8 @@ class Twin:
             self._plain_left.take_over(self._fuzzy_left)
             self._plain_right.take_over(self._fuzzy_right)
         if not mode.nail_correction:
-            self._drift_rate = 0.0
+            self._bias_estimate = 0.0
+            self._scale_estimate = 0.0
             self._last_fix_t = math.nan
             self._detector.reset()
             self._bar_samples.clear()
@@ -303,12 +307,13 @@ class Twin:
             self._dr_x, self._dr_y, self._dr_yaw, ds, dyaw
         )
         heading_filter = self._filter
-        heading_filter.predict(dyaw / nav_dt, self._drift_rate)
+        drift_rate = self._bias_estimate + self._scale_estimate * gyro.rate_rad_s
+        heading_filter.predict(dyaw / nav_dt, drift_rate)
         heading_filter.update_gyro(self._yaw0 + gyro.angle_rad)
         if self._mode.heading_filter:
             yaw_new = heading_filter.heading_rad
         else:
-            self._gyro_offset += self._drift_rate * nav_dt
+            self._gyro_offset += drift_rate * nav_dt
             yaw_new = self._yaw0 + gyro.angle_rad - self._gyro_offset
         yaw_old = self._est_yaw
         self._est_x += ds * math.cos(yaw_old)
@@ -407,7 +412,7 @@ class Twin:
             nails_cfg.heading_fix
             and last is not None
             and last.nail_id != nail_id
-            and sample.odometer_m - last.odometer_m <= nails_cfg.heading_fix_max_gap_m
+            and sample.odometer_m - last.odometer_m <= nails_cfg.heading_fix_gap_m
         ):
             measured = math.atan2(bar_y - last.bar_y, bar_x - last.bar_x)
             estimated = math.atan2(est_bar_y - last.est_bar_y, est_bar_x - last.est_bar_x)
@@ -419,10 +424,9 @@ class Twin:
             a = self._bar_offset
             self._est_x += a * (math.cos(yaw_before) - math.cos(self._est_yaw))
             self._est_y += a * (math.sin(yaw_before) - math.sin(self._est_yaw))
-            if math.isfinite(self._last_fix_t) and t > self._last_fix_t:
-                # The estimate was high by −δ after (t − t_last) of drift: learn that rate.
-                self._drift_rate -= nails_cfg.drift_rate_gain * delta / (t - self._last_fix_t)
+            self._learn_gyro_errors(-delta, t)
             self._last_fix_t = t
+            self._last_fix_gyro_angle = self._gyro.angle_rad
         self._last_fix = _NailFix(
             nail_id,
             sample.odometer_m,
@@ -433,7 +437,7 @@ class Twin:
         )
         self._nail_event(
             t,
-            "read",
+            "ambiguous" if lateral.ambiguous else "read",
             nail_id,
             nail_x,
             nail_y,
@@ -443,6 +447,26 @@ class Twin:
             before,
             sample,
         )
+
+    def _learn_gyro_errors(self, heading_error: float, t: float) -> None:
+        """Explain a heading error found at a fix by the gyro's bias and scale-factor error.
+
+        Since the last fix the gyro ran for Δt and turned Δψ; an error e = b·Δt + s·Δψ left
+        by a bias b and a scale-factor error s is split between them by one normalised
+        least-mean-squares step, so straight runs teach the bias and turns the scale factor.
+        """
+        if not math.isfinite(self._last_fix_t) or t <= self._last_fix_t:
+            return
+        nails_cfg = self.config.nails
+        dt = t - self._last_fix_t
+        turned = (
+            self._gyro.angle_rad - self._last_fix_gyro_angle
+            if nails_cfg.learn_scale_factor
+            else 0.0
+        )
+        step = nails_cfg.drift_learning_gain * heading_error / (dt * dt + turned * turned)
+        self._bias_estimate += step * dt
+        self._scale_estimate += step * turned
 
     def _fix_heading(self, delta: float) -> float:
         """Apply a heading fix of ``delta``; return the change made to the heading in use."""

@@ -392,7 +392,7 @@ def test_read_near_equals_read() -> None:
     assert fast.clipped == slow.clipped
 
 
-@pytest.mark.parametrize("offset_mm", [20.0, 24.0, 28.0, -22.0, -27.0])
+@pytest.mark.parametrize("offset_mm", [19.0, 20.5, 21.5, -19.5, -21.5])
 def test_sweep_table_reads_beyond_the_linear_range(offset_mm: float) -> None:
     config = MagnetConfig()
     bar = SensorBar(config, np.random.default_rng(2))
@@ -411,3 +411,24 @@ def test_far_ghost_is_not_read_from_the_table() -> None:
     for offset in (0.045, 0.055, -0.05):
         lateral = calibration.lateral_offset(bar.read(np.array([[0.0, offset]])))
         assert math.isnan(lateral.usable_delta_d_m)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_lookalikes_are_flagged_and_never_over_read(seed: int) -> None:
+    """Beyond the differential's extremum a nail can mimic a nearer one. A reading that may be
+    such a lookalike is flagged ambiguous and errs only short, on the right side."""
+    config = MagnetConfig()
+    bar = SensorBar(config, np.random.default_rng(seed))
+    calibration = calibrate(bar, config, np.random.default_rng(seed + 50))
+    assert 0.018 < calibration.unambiguous_range_m < calibration.table_range_m <= 0.031
+    for offset in np.arange(-0.065, 0.065, 0.0005):
+        for along in (0.0, 0.0025):
+            lateral = calibration.lateral_offset(bar.read(np.array([[along, offset]])))
+            usable = lateral.usable_delta_d_m
+            if math.isnan(usable):
+                continue
+            if not lateral.ambiguous:
+                assert abs(usable - offset) < 1.5e-3, (offset, usable)
+            else:
+                assert np.sign(usable) == np.sign(offset), (offset, usable)
+                assert abs(usable) < abs(offset) + 1.5e-3, (offset, usable)

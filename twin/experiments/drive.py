@@ -87,7 +87,9 @@ def drive(config: TwinConfig, seed: int, trace: bool = False) -> RunResult:
     path = twin.path
     chunk = config.rates.guidance_every
     nominal_s = path.length / config.guidance.cruise_speed_m_s
-    max_steps = round((TIME_LIMIT_FACTOR * nominal_s + TIME_LIMIT_MARGIN_S) / config.rates.base_dt_s)
+    max_steps = round(
+        (TIME_LIMIT_FACTOR * nominal_s + TIME_LIMIT_MARGIN_S) / config.rates.base_dt_s
+    )
 
     columns: list[list[float]] = [[] for _ in range(12)]
     (t_s, tx, ty, ex, ey, prog, xt, tyaw, e_use, e_in, e_f, e_dr) = columns

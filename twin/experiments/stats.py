@@ -16,7 +16,7 @@ import scipy.stats
 
 @dataclass(frozen=True, slots=True)
 class Spread:
-    """Mean, standard deviation, 95 % CI of the mean, and range of a figure over seeds."""
+    """Mean, standard deviation, 95 % CI of the mean, median and range of a figure over seeds."""
 
     n: int
     mean: float
@@ -25,12 +25,15 @@ class Spread:
     ci_high: float
     min: float
     max: float
+    median: float
 
     def scaled(self, factor: float) -> "Spread":
         """The same spread in other units (all fields times ``factor``; n unchanged)."""
         lo, hi = sorted((self.ci_low * factor, self.ci_high * factor))
         mn, mx = sorted((self.min * factor, self.max * factor))
-        return Spread(self.n, self.mean * factor, abs(self.std * factor), lo, hi, mn, mx)
+        return Spread(
+            self.n, self.mean * factor, abs(self.std * factor), lo, hi, mn, mx, self.median * factor
+        )
 
     def as_dict(self) -> dict[str, float | int]:
         return asdict(self)
@@ -42,13 +45,14 @@ def spread(values: Sequence[float]) -> Spread:
     n = int(data.size)
     if n == 0:
         nan = math.nan
-        return Spread(0, nan, nan, nan, nan, nan, nan)
+        return Spread(0, nan, nan, nan, nan, nan, nan, nan)
     mean = float(np.mean(data))
     if n == 1:
-        return Spread(1, mean, math.nan, math.nan, math.nan, mean, mean)
+        return Spread(1, mean, math.nan, math.nan, math.nan, mean, mean, mean)
     std = float(np.std(data, ddof=1))
     half = float(scipy.stats.t.ppf(0.975, n - 1)) * std / math.sqrt(n)
-    return Spread(n, mean, std, mean - half, mean + half, float(np.min(data)), float(np.max(data)))
+    low, high = float(np.min(data)), float(np.max(data))
+    return Spread(n, mean, std, mean - half, mean + half, low, high, float(np.median(data)))
 
 
 def reduction_percent(improved: float, baseline: float) -> float:

@@ -1,0 +1,259 @@
+"""The ``agv-twin experiment`` command: sub-commands, options, and how they run.
+
+Each sub-command takes ``--seeds N`` (seeds ``--first-seed`` … ``--first-seed + N − 1``),
+``--out DIR``, ``--config FILE`` and ``--jobs J``; it prints its tables, writes its JSON,
+Markdown and PNG files into DIR, and returns 0. A bad option or configuration file returns 2
+with a message naming what is wrong; a run that fails returns 1.
+"""
+
+import argparse
+import os
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import pydantic
+
+from twin import GyroDrift, NailMapConfig, TwinConfig, TwinDivergedError
+from twin.experiments import ablation, heading, sweep, table2, table3
+from twin.experiments.configfile import ConfigFileError, load_config
+from twin.experiments.output import PATHS, Context, Section
+from twin.experiments.report import write_report
+from twin.experiments.runner import Runner, default_jobs
+
+DEFAULT_SEEDS = 20
+DEFAULT_OUT = "experiment-results"
+DEFAULT_SPACINGS = "0.5,1,2,4"
+DEFAULT_DRIFTS = "0,0.1,0.3,0.5"
+
+EXPERIMENTS: dict[str, Callable[[Context], Section]] = {
+    "table3": table3.run,
+    "table2": table2.run,
+    "heading": heading.run,
+    "ablation": ablation.run,
+    "sweep": sweep.run,
+}
+#: What runs on which paths (the others have their own).
+USES_PATHS = {"table3", "ablation", "sweep", "all"}
+USES_GRID = {"sweep", "all"}
+
+HELP = {
+    "table3": "Table 3: mean x/y deviation, both modes on the trapezoid and the curve",
+    "table2": "Table 2: motor step to 1000 r/min, fuzzy PID against plain PID (Fig. 5)",
+    "heading": "Fig. 2: heading error, inertial unit alone against the Kalman filter",
+    "ablation": "each improvement switched off in turn, on both paths",
+    "sweep": "error against nail spacing and against injected gyro drift",
+    "all": "everything above, and report.md",
+}
+
+
+class UsageError(ValueError):
+    """A command-line value that cannot be used; the message says which and why."""
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from error
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from error
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be 0 or more, got {value}")
+    return value
+
+
+def _float_list(text: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(part) for part in text.split(",") if part.strip())
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(
+            f"not a comma-separated list of numbers: {text!r}"
+        ) from error
+    if not values:
+        raise argparse.ArgumentTypeError("the list is empty")
+    if len(set(values)) != len(values):
+        raise argparse.ArgumentTypeError(f"a value is repeated: {text!r}")
+    return values
+
+
+def _path_list(text: str) -> tuple[str, ...]:
+    names = tuple(part.strip() for part in text.split(",") if part.strip())
+    unknown = [n for n in names if n not in PATHS]
+    if unknown or not names:
+        raise argparse.ArgumentTypeError(
+            f"paths are a comma-separated list of {', '.join(PATHS)}; got {text!r}"
+        )
+    return tuple(dict.fromkeys(names))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="agv-twin experiment",
+        description="Reproduce the paper's experiments on the twin (Tables 2 and 3, Figs. 2, 5, "
+        "8, 9), and run the sweeps it does not give.",
+    )
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument(
+        "--seeds",
+        type=_positive_int,
+        default=DEFAULT_SEEDS,
+        metavar="N",
+        help=f"number of seeds (default {DEFAULT_SEEDS}); every mode runs the same seeds",
+    )
+    common.add_argument(
+        "--first-seed",
+        type=_non_negative_int,
+        default=0,
+        metavar="S",
+        help="the first seed (default 0): the seeds are S … S+N−1",
+    )
+    common.add_argument(
+        "--out",
+        type=Path,
+        default=Path(DEFAULT_OUT),
+        metavar="DIR",
+        help=f"directory for the JSON, Markdown and PNG files (default ./{DEFAULT_OUT})",
+    )
+    common.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="JSON or YAML override of the twin's configuration, merged into the defaults",
+    )
+    common.add_argument(
+        "--jobs",
+        type=_positive_int,
+        default=None,
+        metavar="J",
+        help="processes to run on (default: all cores); the numbers do not depend on it",
+    )
+    common.add_argument("--no-progress", action="store_true", help="no progress bar")
+    paths = argparse.ArgumentParser(add_help=False)
+    paths.add_argument(
+        "--paths",
+        type=_path_list,
+        default=PATHS,
+        metavar="LIST",
+        help="preset paths to drive (default trapezoid,curve)",
+    )
+    grid = argparse.ArgumentParser(add_help=False)
+    grid.add_argument(
+        "--spacings",
+        type=_float_list,
+        default=_float_list(DEFAULT_SPACINGS),
+        metavar="LIST",
+        help=f"nail spacings, m (default {DEFAULT_SPACINGS})",
+    )
+    grid.add_argument(
+        "--drifts",
+        type=_float_list,
+        default=_float_list(DEFAULT_DRIFTS),
+        metavar="LIST",
+        help=f"injected gyro biases, °/s (default {DEFAULT_DRIFTS})",
+    )
+    sub = parser.add_subparsers(dest="experiment", metavar="EXPERIMENT", required=True)
+    for name, text in HELP.items():
+        parents = [common]
+        if name in USES_PATHS:
+            parents.append(paths)
+        if name in USES_GRID:
+            parents.append(grid)
+        sub.add_parser(name, parents=parents, help=text, description=text)
+    return parser
+
+
+def _check_grid(config: TwinConfig, spacings: Sequence[float], drifts: Sequence[float]) -> None:
+    """Validate the grid against the configuration before anything runs."""
+    for value in spacings:
+        try:
+            NailMapConfig.model_validate({**config.nails.model_dump(), "spacing_m": value})
+        except pydantic.ValidationError as error:
+            message = error.errors(include_url=False)[0]["msg"]
+            raise UsageError(f"--spacings {value:g}: nails.spacing_m: {message}") from error
+    for value in drifts:
+        try:
+            GyroDrift.model_validate({**config.gyro.drift.model_dump(), "bias_dps": value})
+        except pydantic.ValidationError as error:
+            message = error.errors(include_url=False)[0]["msg"]
+            raise UsageError(f"--drifts {value:g}: gyro.drift.bias_dps: {message}") from error
+
+
+def _command_line(args: argparse.Namespace) -> str:
+    """The command, without the options that cannot change a number (--jobs, --out)."""
+    parts = ["agv-twin experiment", args.experiment, f"--seeds {args.seeds}"]
+    if args.first_seed:
+        parts.append(f"--first-seed {args.first_seed}")
+    if args.config is not None:
+        parts.append(f"--config {args.config}")
+    if args.experiment in USES_PATHS:
+        parts.append("--paths " + ",".join(args.paths))
+    if args.experiment in USES_GRID:
+        parts.append("--spacings " + ",".join(f"{v:g}" for v in args.spacings))
+        parts.append("--drifts " + ",".join(f"{v:g}" for v in args.drifts))
+    return " ".join(parts)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run ``agv-twin experiment`` with ``argv`` (the arguments after ``experiment``)."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    except SystemExit as exit_:  # argparse has printed the usage and the error
+        return int(exit_.code) if isinstance(exit_.code, int) else 2
+    try:
+        config, overrides = load_config(args.config)
+        spacings = tuple(getattr(args, "spacings", ()))
+        drifts = tuple(getattr(args, "drifts", ()))
+        _check_grid(config, spacings, drifts)
+    except (ConfigFileError, UsageError) as error:
+        print(f"agv-twin experiment: error: {error}", file=sys.stderr)
+        return 2
+    seeds = tuple(range(args.first_seed, args.first_seed + args.seeds))
+    jobs = args.jobs if args.jobs is not None else default_jobs()
+    names = list(EXPERIMENTS) if args.experiment == "all" else [args.experiment]
+    try:
+        with Runner(jobs, progress=not args.no_progress) as runner:
+            ctx = Context(
+                config=config,
+                overrides=overrides,
+                seeds=seeds,
+                out=args.out,
+                runner=runner,
+                config_file=None if args.config is None else str(args.config),
+                paths=tuple(getattr(args, "paths", PATHS)),
+                spacings_m=spacings or Context.spacings_m,
+                drifts_dps=drifts or Context.drifts_dps,
+                command=_command_line(args),
+            )
+            sections = []
+            for name in names:
+                section = EXPERIMENTS[name](ctx)
+                sections.append(section)
+                print(section.console, end="\n\n", flush=True)
+            if args.experiment == "all":
+                write_report(ctx, sections)
+            written = "report.md and " if args.experiment == "all" else ""
+            print(f"{written}the files of {', '.join(names)} are in {args.out}", flush=True)
+    except TwinDivergedError as error:
+        print(f"agv-twin experiment: a run diverged: {error}", file=sys.stderr)
+        return 1
+    except BrokenPipeError:
+        # The reader of stdout went away (| head). Point stdout at /dev/null so that the flush
+        # at exit does not raise again (the recipe of Python's signal documentation).
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 1
+    except OSError as error:
+        print(f"agv-twin experiment: cannot write the results: {error}", file=sys.stderr)
+        return 1
+    return 0

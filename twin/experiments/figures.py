@@ -1,0 +1,294 @@
+"""The experiments' figures, drawn by matplotlib's Agg renderer into PNG files.
+
+Each function takes plain arrays (from :mod:`twin.experiments.drive` traces or the experiments'
+summaries) and a file name and draws one figure. Figures are built with the object API
+(``Figure`` on an Agg canvas), not pyplot: no global figure list to close, no backend to pick,
+nothing that needs a display.
+"""
+
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from twin.experiments.drive import Trace
+
+DEG = 180.0 / math.pi
+DPI = 110
+MODE_COLOURS = {"improved": "tab:blue", "conventional": "tab:red"}
+
+
+def _subplots(figsize: tuple[float, float], *args: Any, **kwargs: Any) -> tuple[Figure, Any]:
+    fig = Figure(figsize=figsize)
+    FigureCanvasAgg(fig)
+    return fig, fig.subplots(*args, **kwargs)
+
+
+def _save(fig: Figure, file: Path) -> None:
+    file.parent.mkdir(parents=True, exist_ok=True)
+    # No software tag: the same figures give the same bytes whatever matplotlib version ran.
+    fig.savefig(file, dpi=DPI, bbox_inches="tight", metadata={"Software": None})
+
+
+def _planned(trace: Trace) -> npt.NDArray[np.float64]:
+    points = trace.planned_xy_m
+    return np.vstack([points, points[:1]]) if trace.closed else points
+
+
+def trajectories(file: Path, title: str, traces: Mapping[str, Trace]) -> None:
+    """Planned, true and estimated paths of each mode side by side (the paper's Figs. 8, 9)."""
+    fig, axes = _subplots((6.0 * len(traces), 5.0), 1, len(traces), squeeze=False)
+    for ax, (mode, trace) in zip(axes[0], traces.items(), strict=True):
+        planned = _planned(trace)
+        ax.plot(planned[:, 0], planned[:, 1], "k--", lw=1.2, label="planned")
+        ax.plot(
+            trace.true_x_m,
+            trace.true_y_m,
+            color=MODE_COLOURS.get(mode, "tab:green"),
+            lw=1.6,
+            label="true",
+        )
+        ax.plot(
+            trace.est_x_m, trace.est_y_m, color="tab:orange", lw=1.0, alpha=0.9, label="estimated"
+        )
+        if trace.nails_xy_m.size:
+            ax.plot(
+                trace.nails_xy_m[:, 0],
+                trace.nails_xy_m[:, 1],
+                "s",
+                ms=3.5,
+                color="0.5",
+                label="nails",
+            )
+        if trace.nail_reads_xy_m.size:
+            ax.plot(
+                trace.nail_reads_xy_m[:, 0],
+                trace.nail_reads_xy_m[:, 1],
+                "s",
+                ms=3.5,
+                mfc="none",
+                mec="tab:green",
+                label="nails read",
+            )
+        ax.plot(planned[0, 0], planned[0, 1], "ko", ms=5)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlabel("x, m")
+        ax.set_ylabel("y, m")
+        ax.set_title(f"{mode}")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8, loc="best")
+    fig.suptitle(title)
+    _save(fig, file)
+
+
+def cross_track(file: Path, title: str, traces: Mapping[str, Trace]) -> None:
+    """Signed offset of the true position from the plan along the path, both modes."""
+    fig, ax = _subplots((8.0, 3.6))
+    for mode, trace in traces.items():
+        ax.plot(
+            trace.progress_m,
+            100.0 * trace.cross_track_m,
+            color=MODE_COLOURS.get(mode, "tab:green"),
+            lw=1.2,
+            label=mode,
+        )
+    ax.axhline(0.0, color="k", lw=0.6)
+    ax.set_xlabel("distance along the path, m")
+    ax.set_ylabel("true offset from the plan, cm")
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    _save(fig, file)
+
+
+def heading_errors(
+    file: Path, title: str, alone: Trace, with_nails: Trace, turn_rate_limits: tuple[float, float]
+) -> None:
+    """Heading error against the truth over time (the paper's Fig. 2), and the course's turns."""
+    fig, (ax, ax_rate) = _subplots(
+        (9.0, 6.0), 2, 1, sharex=True, gridspec_kw={"height_ratios": [3, 1]}
+    )
+    ax.plot(
+        alone.t_s,
+        DEG * alone.inertial_error_rad,
+        color="tab:red",
+        lw=1.2,
+        label="inertial unit alone",
+    )
+    ax.plot(
+        alone.t_s,
+        DEG * alone.odometry_error_rad,
+        color="0.55",
+        lw=1.0,
+        label="encoder odometry alone",
+    )
+    ax.plot(
+        alone.t_s,
+        DEG * alone.filter_error_rad,
+        color="tab:purple",
+        lw=1.2,
+        ls="--",
+        label="Kalman filter (nail correction off)",
+    )
+    ax.plot(
+        with_nails.t_s,
+        DEG * with_nails.filter_error_rad,
+        color="tab:blue",
+        lw=1.4,
+        label="Kalman filter + nails (improved mode)",
+    )
+    for limit in (-1.0, 1.0):
+        ax.axhline(limit, color="tab:blue", lw=0.6, ls=":")
+    ax.axhline(0.0, color="k", lw=0.6)
+    ax.set_ylabel("heading error, °")
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8, loc="best")
+    rate = _yaw_rate(alone)
+    ax_rate.plot(alone.t_s, DEG * rate, color="k", lw=0.9)
+    slow, sharp = turn_rate_limits
+    ax_rate.fill_between(
+        alone.t_s,
+        -1,
+        1,
+        where=np.abs(rate) >= sharp,
+        color="tab:red",
+        alpha=0.25,
+        transform=ax_rate.get_xaxis_transform(),
+        label="sharp turn",
+    )
+    ax_rate.fill_between(
+        alone.t_s,
+        -1,
+        1,
+        where=(np.abs(rate) >= slow) & (np.abs(rate) < sharp),
+        color="tab:orange",
+        alpha=0.25,
+        transform=ax_rate.get_xaxis_transform(),
+        label="slow turn",
+    )
+    ax_rate.set_ylim(
+        -1.15 * DEG * max(np.max(np.abs(rate)), 0.1), 1.15 * DEG * max(np.max(np.abs(rate)), 0.1)
+    )
+    ax_rate.set_ylabel("true yaw rate, °/s")
+    ax_rate.set_xlabel("time, s")
+    ax_rate.grid(True, alpha=0.3)
+    ax_rate.legend(fontsize=8, loc="upper right")
+    _save(fig, file)
+
+
+def _yaw_rate(trace: Trace) -> npt.NDArray[np.float64]:
+    """True yaw rate from the sampled true yaw (unwrapped), rad/s."""
+    if trace.t_s.size < 2:
+        return np.zeros_like(trace.t_s)
+    return np.asarray(np.gradient(np.unwrap(trace.true_yaw_rad), trace.t_s), dtype=float)
+
+
+def course(file: Path, title: str, trace: Trace) -> None:
+    """The heading course: planned path, nails and the true path of the improved mode."""
+    fig, ax = _subplots((8.0, 4.0))
+    planned = _planned(trace)
+    ax.plot(planned[:, 0], planned[:, 1], "k--", lw=1.2, label="planned")
+    ax.plot(trace.true_x_m, trace.true_y_m, color="tab:blue", lw=1.4, label="true (improved)")
+    if trace.nails_xy_m.size:
+        ax.plot(
+            trace.nails_xy_m[:, 0], trace.nails_xy_m[:, 1], "s", ms=3.5, color="0.5", label="nails"
+        )
+    ax.plot(planned[0, 0], planned[0, 1], "ko", ms=5, label="start")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("x, m")
+    ax.set_ylabel("y, m")
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    _save(fig, file)
+
+
+def step_responses(
+    file: Path,
+    panels: Sequence[
+        tuple[str, float, Mapping[str, tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]]]
+    ],
+    unit: str,
+) -> None:
+    """Step responses of the two speed controllers (the paper's Fig. 5), one panel per test.
+
+    ``panels``: (title, target, {controller: (t_s, y)}) with y in ``unit``.
+    """
+    fig, axes = _subplots((6.5 * len(panels), 4.2), 1, len(panels), squeeze=False)
+    colours = {"fuzzy PID": "tab:blue", "plain PID": "tab:red"}
+    for ax, (title, target, curves) in zip(axes[0], panels, strict=True):
+        for name, (t, y) in curves.items():
+            ax.plot(1000.0 * t, y, color=colours.get(name, "tab:green"), lw=1.5, label=name)
+        ax.axhline(target, color="k", lw=0.8, ls="--", label="target")
+        ax.axhspan(0.98 * target, 1.02 * target, color="0.85", alpha=0.6, label="±2 % band")
+        ax.set_xlabel("time, ms")
+        ax.set_ylabel(unit)
+        ax.set_title(title)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8, loc="lower right")
+    _save(fig, file)
+
+
+def sweep_curves(
+    file: Path,
+    title: str,
+    xlabel: str,
+    x: Sequence[float],
+    curves: Mapping[str, tuple[Sequence[float], Sequence[float], Sequence[float]]],
+    reference: Mapping[str, float] | None = None,
+) -> None:
+    """Mean deviation against a swept parameter, with 95 % intervals as error bars.
+
+    ``curves``: label → (mean, ci_low, ci_high) per x, cm; ``reference``: label → a level drawn
+    as a horizontal line (a mode that does not depend on the parameter).
+    """
+    fig, ax = _subplots((7.0, 4.2))
+    styles = ["o-", "s-", "^--", "v--", "D-.", "x-."]
+    for (label, (mean, lo, hi)), style in zip(curves.items(), styles * 4, strict=False):
+        m = np.asarray(mean, dtype=float)
+        err = np.vstack([m - np.asarray(lo, dtype=float), np.asarray(hi, dtype=float) - m])
+        err = np.where(np.isfinite(err), err, 0.0)
+        ax.errorbar(x, m, yerr=err, fmt=style, capsize=3, lw=1.3, ms=5, label=label)
+    # Reference levels in the colours of the first curves (x, then y), dotted.
+    for index, (label, level) in enumerate((reference or {}).items()):
+        ax.axhline(level, color=f"C{index}", lw=1.0, ls=":", label=label)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("mean deviation, cm")
+    ax.set_title(title)
+    ax.set_ylim(bottom=0.0)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    _save(fig, file)
+
+
+def ablation_bars(
+    file: Path,
+    title: str,
+    variants: Sequence[str],
+    groups: Mapping[str, tuple[Sequence[float], Sequence[float]]],
+) -> None:
+    """Mean x and y deviation of each variant, one bar group per path.
+
+    ``groups``: label (path and axis) → (means, 95 % half-widths) per variant, cm.
+    """
+    fig, ax = _subplots((max(7.0, 1.3 * len(variants) + 3.0), 4.5))
+    n = len(groups)
+    width = 0.8 / max(n, 1)
+    positions = np.arange(len(variants), dtype=float)
+    for k, (label, (mean, half)) in enumerate(groups.items()):
+        err = np.where(np.isfinite(np.asarray(half, dtype=float)), half, 0.0)
+        ax.bar(positions + (k - (n - 1) / 2) * width, mean, width, yerr=err, capsize=2, label=label)
+    ax.set_xticks(positions)
+    ax.set_xticklabels(variants, rotation=20, ha="right", fontsize=8)
+    ax.set_ylabel("mean deviation, cm")
+    ax.set_ylim(bottom=0.0)
+    ax.set_title(title)
+    ax.grid(True, axis="y", alpha=0.3)
+    ax.legend(fontsize=8)
+    _save(fig, file)

@@ -1,0 +1,128 @@
+"""What every experiment shares: its context, and the writing of JSON, Markdown and tables."""
+
+import json
+import math
+from collections.abc import Hashable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TypeVar
+
+import numpy as np
+
+from twin import TwinConfig
+from twin.experiments.drive import RunResult, drive
+from twin.experiments.runner import Runner
+
+K = TypeVar("K", bound=Hashable)
+
+PATHS = ("trapezoid", "curve")
+
+
+@dataclass(frozen=True)
+class Context:
+    """The command's settings, shared by the experiments it runs."""
+
+    config: TwinConfig
+    overrides: dict[str, Any]
+    seeds: tuple[int, ...]
+    out: Path
+    runner: Runner
+    config_file: str | None = None
+    paths: tuple[str, ...] = PATHS
+    spacings_m: tuple[float, ...] = (0.5, 1.0, 2.0, 4.0)
+    drifts_dps: tuple[float, ...] = (0.0, 0.1, 0.3, 0.5)
+    command: str = ""
+
+    def meta(self, experiment: str) -> dict[str, Any]:
+        """The header of an experiment's JSON: what was run, on what configuration."""
+        return {
+            "experiment": experiment,
+            "command": self.command,
+            "seeds": list(self.seeds),
+            "config_file": self.config_file,
+            "overrides": self.overrides,
+            "config": self.config.model_dump(mode="json", exclude={"path", "mode"}),
+        }
+
+
+def run_variants(
+    ctx: Context, variants: Mapping[K, TwinConfig], desc: str
+) -> dict[K, list[RunResult]]:
+    """Drive every variant under every seed (paired: the same seeds for all); runs by variant.
+
+    The first seed's runs keep their traces, for the figures.
+    """
+    keys = list(variants)
+    first = ctx.seeds[0]
+    calls = [(variants[key], seed, seed == first) for key in keys for seed in ctx.seeds]
+    results = ctx.runner.map(drive, calls, desc)
+    n = len(ctx.seeds)
+    return {key: results[i * n : (i + 1) * n] for i, key in enumerate(keys)}
+
+
+@dataclass
+class Section:
+    """An experiment's results as a person reads them: console text, Markdown, figure files."""
+
+    name: str
+    title: str
+    console: str
+    markdown: str
+    figures: list[str] = field(default_factory=list)
+    verdicts: list[str] = field(default_factory=list)
+
+
+def jsonable(value: Any) -> Any:
+    """``value`` with NaN and infinities as null and numpy scalars as Python numbers."""
+    if isinstance(value, dict):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [jsonable(v) for v in value]
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def write_json(file: Path, data: dict[str, Any]) -> None:
+    file.parent.mkdir(parents=True, exist_ok=True)
+    text = json.dumps(jsonable(data), indent=2, ensure_ascii=False, allow_nan=False)
+    file.write_text(text + "\n", encoding="utf-8")
+
+
+def write_text(file: Path, text: str) -> None:
+    file.parent.mkdir(parents=True, exist_ok=True)
+    file.write_text(text if text.endswith("\n") else text + "\n", encoding="utf-8")
+
+
+def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    """A GitHub-flavoured Markdown table."""
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def text_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
+    """A fixed-width table for the terminal, columns padded to their widest cell."""
+    widths = [max(len(str(row[i])) for row in [header, *rows]) for i in range(len(header))]
+    lines = ["  ".join(str(cell).ljust(w) for cell, w in zip(header, widths, strict=True))]
+    lines.append("  ".join("-" * w for w in widths))
+    lines += [
+        "  ".join(str(cell).ljust(w) for cell, w in zip(row, widths, strict=True)) for row in rows
+    ]
+    return "\n".join(line.rstrip() for line in lines)
+
+
+def seeds_note(seeds: Sequence[int]) -> str:
+    """How the seeds were chosen, for a table's caption."""
+    if not seeds:
+        return "no seeds"
+    if len(seeds) == 1:
+        return f"1 seed ({seeds[0]})"
+    return f"{len(seeds)} seeds ({seeds[0]}–{seeds[-1]})"
+
+
+def verdict(ok: bool, text: str) -> str:
+    """A line that says whether a target of the issue is met, and by what numbers."""
+    return f"{'MET' if ok else 'NOT MET'}: {text}"

@@ -1,0 +1,261 @@
+"""Sweeps no paper gives: the error against nail spacing and against an injected gyro drift.
+
+- Nail spacing: the improved mode with a nail every ``s`` metres of path (the first still at
+  ``nails.first_at_m``), for each ``s`` of the grid; the conventional mode, which reads no
+  nails, is the reference line. Note that a heading fix needs two nail readings within
+  ``nails.heading_fix_max_gap_m`` of travel (1.6 m by default): at wider spacings the nails fix
+  the position only, and the curve shows it.
+- Injected drift: both modes with a constant gyro bias of ``d`` °/s added from the start
+  (``gyro.drift.bias_dps``), on top of the configuration's own gyro errors (by default an
+  uncalibrated turn-on bias of 0.3 °/s, 1σ, of random sign per seed).
+
+Every point runs the same seeds, so neighbouring points differ by the parameter, not the noise.
+"""
+
+from collections.abc import Sequence
+from typing import Any
+
+from twin import GyroDrift, ModeConfig, TwinConfig
+from twin.experiments import figures
+from twin.experiments.output import (
+    Context,
+    Section,
+    markdown_table,
+    run_variants,
+    seeds_note,
+    text_table,
+    write_json,
+    write_text,
+)
+from twin.experiments.stats import Spread, format_spread, spread
+from twin.experiments.table3 import on_path
+
+AXES = (("x", "mean_abs_x_dev_m"), ("y", "mean_abs_y_dev_m"))
+
+
+def spacing_config(base: TwinConfig, spacing_m: float) -> TwinConfig:
+    """``base`` in the improved mode with a nail every ``spacing_m`` (validated)."""
+    nails = type(base.nails).model_validate({**base.nails.model_dump(), "spacing_m": spacing_m})
+    return base.model_copy(update={"nails": nails, "mode": ModeConfig.improved()})
+
+
+def drift_config(base: TwinConfig, drift_dps: float, mode: ModeConfig) -> TwinConfig:
+    """``base`` in ``mode`` with a gyro bias of ``drift_dps`` injected from the start."""
+    drift = GyroDrift.model_validate({**base.gyro.drift.model_dump(), "bias_dps": drift_dps})
+    gyro = base.gyro.model_copy(update={"drift": drift})
+    return base.model_copy(update={"gyro": gyro, "mode": mode})
+
+
+def variants(
+    base: TwinConfig, paths: Sequence[str], spacings: Sequence[float], drifts: Sequence[float]
+) -> dict[tuple[str, str, str, float], TwinConfig]:
+    """(path, sweep, mode, value) → configuration."""
+    out: dict[tuple[str, str, str, float], TwinConfig] = {}
+    for path in paths:
+        on = on_path(base, path)
+        for s in spacings:
+            out[path, "spacing", "improved", s] = spacing_config(on, s)
+        out[path, "spacing", "conventional", 0.0] = on.model_copy(
+            update={"mode": ModeConfig.conventional()}
+        )
+        for d in drifts:
+            for name, mode in (
+                ("improved", ModeConfig.improved()),
+                ("conventional", ModeConfig.conventional()),
+            ):
+                out[path, "drift", name, d] = drift_config(on, d, mode)
+    return out
+
+
+def _point(runs: Sequence[Any]) -> dict[str, Any]:
+    point: dict[str, Any] = {
+        f"{axis}_dev_cm": spread([r.figures[key] * 100.0 for r in runs]).as_dict()
+        for axis, key in AXES
+    }
+    point["max_cross_track_cm"] = spread(
+        [r.figures["max_cross_track_m"] * 100.0 for r in runs]
+    ).as_dict()
+    point["nails_read"] = spread([r.figures["nails_read"] for r in runs]).as_dict()
+    point["nails_missed"] = spread([r.figures["nails_missed"] for r in runs]).as_dict()
+    point["completed"] = all(bool(r.figures["completed"]) for r in runs)
+    return point
+
+
+def summarise(
+    ctx: Context, grouped: dict[tuple[str, str, str, float], list[Any]]
+) -> dict[str, Any]:
+    summary: dict[str, Any] = {}
+    for path in ctx.paths:
+        summary[path] = {
+            "spacing": {
+                "improved": [
+                    {"spacing_m": s, **_point(grouped[path, "spacing", "improved", s])}
+                    for s in ctx.spacings_m
+                ],
+                "conventional": _point(grouped[path, "spacing", "conventional", 0.0]),
+            },
+            "drift": {
+                mode: [
+                    {"drift_dps": d, **_point(grouped[path, "drift", mode, d])}
+                    for d in ctx.drifts_dps
+                ]
+                for mode in ("improved", "conventional")
+            },
+        }
+    return summary
+
+
+def _fmt(d: dict[str, Any]) -> str:
+    return format_spread(Spread(**d), interval=False)
+
+
+def _spacing_rows(summary: dict[str, Any]) -> list[list[str]]:
+    rows = []
+    for path, entry in summary.items():
+        for point in entry["spacing"]["improved"]:
+            rows.append(
+                [
+                    path,
+                    f"{point['spacing_m']:g} m",
+                    _fmt(point["x_dev_cm"]),
+                    _fmt(point["y_dev_cm"]),
+                    _fmt(point["max_cross_track_cm"]),
+                    f"{point['nails_read']['mean']:.1f} / {point['nails_missed']['mean']:.1f}",
+                ]
+            )
+        conv = entry["spacing"]["conventional"]
+        rows.append(
+            [
+                path,
+                "conventional (no nails)",
+                _fmt(conv["x_dev_cm"]),
+                _fmt(conv["y_dev_cm"]),
+                _fmt(conv["max_cross_track_cm"]),
+                "–",
+            ]
+        )
+    return rows
+
+
+def _drift_rows(summary: dict[str, Any]) -> list[list[str]]:
+    rows = []
+    for path, entry in summary.items():
+        for imp, conv in zip(
+            entry["drift"]["improved"], entry["drift"]["conventional"], strict=True
+        ):
+            rows.append(
+                [
+                    path,
+                    f"{imp['drift_dps']:g} °/s",
+                    _fmt(imp["x_dev_cm"]),
+                    _fmt(imp["y_dev_cm"]),
+                    _fmt(conv["x_dev_cm"]),
+                    _fmt(conv["y_dev_cm"]),
+                ]
+            )
+    return rows
+
+
+SPACING_HEADER = [
+    "path",
+    "nail spacing",
+    "x dev, cm",
+    "y dev, cm",
+    "max offset, cm",
+    "nails read / missed",
+]
+DRIFT_HEADER = [
+    "path",
+    "injected drift",
+    "improved x, cm",
+    "improved y, cm",
+    "conventional x, cm",
+    "conventional y, cm",
+]
+
+
+def _curve(
+    points: Sequence[dict[str, Any]], key: str
+) -> tuple[list[float], list[float], list[float]]:
+    return (
+        [p[key]["mean"] for p in points],
+        [p[key]["ci_low"] for p in points],
+        [p[key]["ci_high"] for p in points],
+    )
+
+
+def run(ctx: Context) -> Section:
+    """Run both sweeps, write sweep.json, sweep.md and the curves."""
+    grouped = run_variants(
+        ctx, variants(ctx.config, ctx.paths, ctx.spacings_m, ctx.drifts_dps), "sweep"
+    )
+    summary = summarise(ctx, grouped)
+    data = ctx.meta("sweep")
+    data["spacings_m"] = list(ctx.spacings_m)
+    data["drifts_dps"] = list(ctx.drifts_dps)
+    data["summary"] = summary
+    data["runs"] = [
+        {"path": path, "sweep": sweep, "mode": mode, "value": value, "seed": r.seed, **r.figures}
+        for (path, sweep, mode, value), runs in grouped.items()
+        for r in runs
+    ]
+    write_json(ctx.out / "sweep.json", data)
+
+    figure_files = []
+    for path in ctx.paths:
+        entry = summary[path]
+        improved = entry["spacing"]["improved"]
+        conv = entry["spacing"]["conventional"]
+        name = f"sweep_spacing_{path}.png"
+        figures.sweep_curves(
+            ctx.out / name,
+            f"{path}: improved mode against nail spacing",
+            "nail spacing, m",
+            list(ctx.spacings_m),
+            {f"improved, {axis}": _curve(improved, f"{axis}_dev_cm") for axis in ("x", "y")},
+            {f"conventional, {axis}": conv[f"{axis}_dev_cm"]["mean"] for axis in ("x", "y")},
+        )
+        figure_files.append(name)
+        name = f"sweep_drift_{path}.png"
+        figures.sweep_curves(
+            ctx.out / name,
+            f"{path}: both modes against an injected gyro drift",
+            "injected gyro bias, °/s",
+            list(ctx.drifts_dps),
+            {
+                f"{mode}, {axis}": _curve(entry["drift"][mode], f"{axis}_dev_cm")
+                for mode in ("improved", "conventional")
+                for axis in ("x", "y")
+            },
+        )
+        figure_files.append(name)
+
+    caption = f"mean ± std over {seeds_note(ctx.seeds)}"
+    console = "\n".join(
+        [
+            f"Sweep over nail spacing (improved mode), {caption}",
+            text_table(SPACING_HEADER, _spacing_rows(summary)),
+            "",
+            f"Sweep over injected gyro drift, {caption}",
+            text_table(DRIFT_HEADER, _drift_rows(summary)),
+        ]
+    )
+    md = "\n".join(
+        [
+            "## Sweeps: nail spacing and injected gyro drift",
+            "",
+            "The improved mode's mean deviation against the nail spacing (the conventional mode "
+            "reads no nails: its row is the reference), and both modes against a constant gyro "
+            "bias injected from the start on top of the configured gyro. A heading fix needs "
+            "two readings within 1.6 spacings of travel (`nails.heading_fix_max_gap_m`), so a "
+            f"missed nail leaves the position fix only. Mean deviation in cm, {caption}.",
+            "",
+            markdown_table(SPACING_HEADER, _spacing_rows(summary)),
+            "",
+            markdown_table(DRIFT_HEADER, _drift_rows(summary)),
+            "",
+            *[f"![{name}]({name})" for name in figure_files],
+        ]
+    )
+    write_text(ctx.out / "sweep.md", md)
+    return Section("sweep", "Sweeps", console, md, figure_files, [])
