@@ -12,7 +12,9 @@ const SWITCHES = ["heading_filter", "fuzzy_pid", "nail_correction"];
 const MAX_NAIL_ROWS = 12;
 
 const $ = (id) => document.getElementById(id);
-const state = { mode: null, preset: null, socket: null, backoffMs: 500, lastSeq: -1, pathRev: null };
+const state = {
+  mode: null, preset: null, socket: null, backoffMs: 500, lastSeq: -1, pathRev: null, headings: null,
+};
 
 // ------------------------------------------------------------------------------- errors
 
@@ -139,6 +141,7 @@ function renderPath(path) {
   $("path-name").textContent = `${path.preset || "waypoints"} (${fmt(path.length_m, 2)} m, ${path.nails.length} nails)`;
   if (path.preset) $("preset").value = path.preset;
   Object.values(charts).forEach((c) => c.clear());
+  state.headings = null;
   renderPaperRow();
 }
 
@@ -152,10 +155,18 @@ function onTelemetry(frame) {
   if (frame.state !== "fault") renderFault(null);
   if (state.pathRev !== null && frame.path_rev !== state.pathRev) refreshPath();
   const h = frame.headings;
-  charts.heading.push(frame.t_s, [h.true_rad * DEG, h.filtered_rad * DEG, h.inertial_rad * DEG]);
+  const raw = [h.true_rad, h.filtered_rad, h.inertial_rad];
+  // Headings come wrapped to ±180°; the chart shows them unwrapped so a lap reads as a ramp.
+  state.headings = raw.map((v, i) => unwrap(state.headings ? state.headings[i] : undefined, v));
+  charts.heading.push(frame.t_s, state.headings.map((v) => v * DEG));
   charts.xtrack.push(frame.t_s, [frame.guidance.cross_track_m * 1000]);
   const w = frame.wheels;
   charts.wheels.push(frame.t_s, [w.left.setpoint_rad_s, w.left.measured_rad_s, w.right.setpoint_rad_s, w.right.measured_rad_s]);
+}
+
+function unwrap(previous, value) {
+  if (previous === undefined || !Number.isFinite(previous)) return value;
+  return value + 2 * Math.PI * Math.round((previous - value) / (2 * Math.PI));
 }
 
 function onNail(frame) {

@@ -3,8 +3,8 @@
 - Nail spacing: the improved mode with a nail every ``s`` metres of path (the first still at
   ``nails.first_at_m``), for each ``s`` of the grid; the conventional mode, which reads no
   nails, is the reference line. Note that a heading fix needs two nail readings within
-  ``nails.heading_fix_max_gap_m`` of travel (1.6 m by default): at wider spacings the nails fix
-  the position only, and the curve shows it.
+  ``nails.heading_fix_max_gap_m`` of travel (by default 1.6 nail spacings, so it follows the
+  swept spacing): a missed nail leaves the next reading a position fix only.
 - Injected drift: both modes with a constant gyro bias of ``d`` °/s added from the start
   (``gyro.drift.bias_dps``), on top of the configuration's own gyro errors (by default an
   uncalibrated turn-on bias of 0.3 °/s, 1σ, of random sign per seed).

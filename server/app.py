@@ -1,0 +1,120 @@
+"""The app factory: ``create_app(settings)`` builds one service around one loop.
+
+The lifespan owns the long-lived objects (the loop and its twins, the hub, the event log) and
+keeps them on ``app.state.runtime``: nothing lives at module level, so a process (a test) may
+build as many apps as it likes. Errors of every kind get the one shape of
+:mod:`server.errors`.
+"""
+
+import asyncio
+import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from fastapi.staticfiles import StaticFiles
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from server.deps import Runtime
+from server.errors import ApiError, ErrorBody, FieldError, from_pydantic, summarize
+from server.events import EventLog
+from server.hub import Hub
+from server.limits import BodySizeLimitMiddleware
+from server.loop import SimLoop, TwinFactory
+from server.routes import ROUTERS
+from server.scene_bridge import SceneBridge
+from server.settings import ServerSettings, load_twin_config
+from server.version import VERSION
+from twin import TwinConfig
+
+log = logging.getLogger(__name__)
+
+DESCRIPTION = """\
+The digital twin of an AGV with an improved inertial navigation system, run in real time.
+
+Watch it on the WebSocket `/ws/telemetry` (schema: `GET /api/schema/ws`), steer it here.
+Every refusal is a 4xx whose body names the field and the reason; a refused request changes
+nothing.
+"""
+
+
+def _error_response(status: int, body: ErrorBody) -> JSONResponse:
+    return JSONResponse(status_code=status, content=body.model_dump())
+
+
+def install_error_handlers(app: FastAPI) -> None:
+    @app.exception_handler(ApiError)
+    async def api_error(_request: Request, exc: ApiError) -> JSONResponse:
+        return _error_response(exc.status, exc.body())
+
+    @app.exception_handler(RequestValidationError)
+    async def validation_error(_request: Request, exc: RequestValidationError) -> JSONResponse:
+        errors = from_pydantic(exc.errors(), default_field="body")
+        for error in errors:
+            if error.field == "body" and error.type == "model_attributes_type":
+                error.reason = "the body must be a JSON object (Content-Type: application/json)"
+        return _error_response(422, ErrorBody(detail=summarize(errors), errors=errors))
+
+    @app.exception_handler(StarletteHTTPException)
+    async def http_error(_request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        detail = str(exc.detail)
+        error = FieldError(field="", reason=detail, type=f"http_{exc.status_code}")
+        response = _error_response(exc.status_code, ErrorBody(detail=detail, errors=[error]))
+        if exc.headers:
+            response.headers.update(exc.headers)
+        return response
+
+
+def create_app(
+    settings: ServerSettings | None = None,
+    *,
+    twin_config: TwinConfig | None = None,
+    twin_factory: TwinFactory | None = None,
+) -> FastAPI:
+    """The service. ``twin_config`` overrides the settings' configuration file;
+    ``twin_factory`` builds the twins (tests use it to plant a failing one)."""
+    settings = settings or ServerSettings()
+    # Read the configuration now, so that a bad file stops the start-up with its reason.
+    config = twin_config if twin_config is not None else load_twin_config(settings.config_file)
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        hub = Hub(settings.client_telemetry_slots, settings.client_event_slots)
+        events = EventLog(settings.event_log_size)
+        loop = SimLoop(settings, config, hub, events, twin_factory=twin_factory)
+        await loop.start()
+        scene = SceneBridge(settings, loop) if settings.scene else None
+        if scene is not None:
+            try:
+                scene.start()
+            except OSError:
+                await loop.stop()
+                raise
+        app.state.runtime = Runtime(
+            settings=settings, loop=loop, hub=hub, events=events, scene=scene
+        )
+        try:
+            yield
+        finally:
+            hub.close_all()
+            await loop.stop()
+            if scene is not None:
+                # viser's stop joins its thread; keep the event loop free meanwhile.
+                await asyncio.to_thread(scene.stop)
+
+    app = FastAPI(
+        title="agv-twin",
+        version=VERSION,
+        description=DESCRIPTION,
+        lifespan=lifespan,
+    )
+    app.add_middleware(BodySizeLimitMiddleware, max_bytes=settings.max_body_bytes)
+    install_error_handlers(app)
+    for router in ROUTERS:
+        app.include_router(router)
+    # Mounted last: the dashboard only gets what no route took.
+    if (settings.static_dir / "index.html").is_file():
+        app.mount("/", StaticFiles(directory=settings.static_dir, html=True), name="static")
+    return app

@@ -1,0 +1,137 @@
+"""The ``agv-twin`` command: ``serve`` the real-time service, run an ``experiment``.
+
+    agv-twin serve [--host H] [--port P] [--viser-port P] [--no-scene] [--seed N] [--config FILE]
+                   [--speed X] [--tick-rate HZ] [--stream-rate HZ] [--paused] [--log-level L]
+    agv-twin experiment ...      (everything after it goes to twin.experiments)
+    agv-twin --version
+
+Flags win over the environment (``AGV_TWIN_*``), which wins over the defaults.
+"""
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from pydantic import ValidationError
+
+from server.version import VERSION
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="agv-twin", description="A digital twin of an AGV with an improved INS."
+    )
+    parser.add_argument("--version", action="version", version=f"agv-twin {VERSION}")
+    sub = parser.add_subparsers(dest="command", metavar="{serve,experiment}")
+    serve = sub.add_parser(
+        "serve",
+        help="run the real-time service (REST, WebSocket telemetry)",
+        description="Run the twin in real time behind a REST API and a WebSocket stream.",
+    )
+    serve.add_argument("--host", help="interface to listen on (default 127.0.0.1)")
+    serve.add_argument("--port", dest="api_port", type=int, help="API port (default 8000)")
+    serve.add_argument("--viser-port", type=int, help="port of the viser 3-D scene (8080)")
+    serve.add_argument(
+        "--no-scene",
+        dest="scene",
+        action="store_false",
+        default=None,
+        help="do not serve the viser 3-D scene",
+    )
+    serve.add_argument("--seed", type=int, help="seed of the first run (default 0)")
+    serve.add_argument(
+        "--config", dest="config_file", type=Path, help="a TwinConfig as JSON or YAML"
+    )
+    serve.add_argument("--speed", type=float, help="speed factor, 0.1 to 50 (default 1)")
+    serve.add_argument(
+        "--tick-rate", dest="tick_rate_hz", type=float, help="loop ticks per second (100)"
+    )
+    serve.add_argument(
+        "--stream-rate", dest="stream_rate_hz", type=float, help="telemetry frames per second (50)"
+    )
+    serve.add_argument(
+        "--paused", dest="start_paused", action="store_true", default=None, help="start paused"
+    )
+    serve.add_argument(
+        "--log-level", choices=["critical", "error", "warning", "info", "debug"], help="(info)"
+    )
+    sub.add_parser(
+        "experiment",
+        help="run an experiment of twin.experiments (arguments go to it)",
+        add_help=False,
+    )
+    return parser
+
+
+def settings_from_args(args: argparse.Namespace) -> Any:
+    """ServerSettings from the environment, overridden by the flags that were given."""
+    from server.settings import ServerSettings
+
+    names = (
+        "host",
+        "api_port",
+        "viser_port",
+        "scene",
+        "seed",
+        "config_file",
+        "speed",
+        "tick_rate_hz",
+        "stream_rate_hz",
+        "start_paused",
+        "log_level",
+    )
+    overrides = {n: getattr(args, n) for n in names if getattr(args, n, None) is not None}
+    return ServerSettings(**overrides)
+
+
+def _serve(args: argparse.Namespace) -> int:
+    # The service's imports are heavy; `agv-twin experiment` and `--version` do without them.
+    from server.serve import addresses, serve
+    from server.settings import ConfigFileError, load_twin_config
+
+    try:
+        settings = settings_from_args(args)
+        load_twin_config(settings.config_file)
+    except ValidationError as exc:
+        print(f"agv-twin serve: invalid settings:\n{exc}", file=sys.stderr)
+        return 2
+    except ConfigFileError as exc:
+        print(f"agv-twin serve: {exc}", file=sys.stderr)
+        return 2
+    for name, url in addresses(settings).items():
+        print(f"{name:>10}: {url}")
+    sys.stdout.flush()
+    serve(settings)
+    return 0
+
+
+def _experiment(argv: list[str]) -> int:
+    try:
+        experiments = importlib.import_module("twin.experiments")
+    except ImportError as exc:
+        missing = isinstance(exc, ModuleNotFoundError) and exc.name == "twin.experiments"
+        reason = "it is not part of this installation" if missing else str(exc)
+        print(f"agv-twin experiment: cannot import twin.experiments: {reason}", file=sys.stderr)
+        return 2
+    result = experiments.main(argv)
+    return result if isinstance(result, int) else 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    # Everything after `experiment` belongs to the experiments' own parser, --help included.
+    if argv and argv[0] == "experiment":
+        return _experiment(argv[1:])
+    parser = _parser()
+    args = parser.parse_args(argv)
+    if args.command == "serve":
+        return _serve(args)
+    parser.print_help()
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,40 @@
+"""What the lifespan owns, and how handlers reach it (FastAPI dependencies)."""
+
+from dataclasses import dataclass
+from typing import Annotated, Any
+
+from fastapi import Depends, Request
+from pydantic import BaseModel
+
+from server.commands import COMMANDS
+from server.events import EventLog
+from server.hub import Hub
+from server.loop import SimLoop
+from server.scene_bridge import SceneBridge
+from server.settings import ServerSettings
+
+
+@dataclass(frozen=True, slots=True)
+class Runtime:
+    """The long-lived objects of one app: settings, the loop, the hub, the event log and the
+    viser scene (None when it is off)."""
+
+    settings: ServerSettings
+    loop: SimLoop
+    hub: Hub
+    events: EventLog
+    scene: SceneBridge | None = None
+
+    async def command(self, name: str, request: BaseModel) -> Any:
+        """Carry out the command ``name`` with an already validated request body."""
+        return await self.loop.submit(COMMANDS[name].build(request))
+
+
+async def get_runtime(request: Request) -> Runtime:
+    # Every handler and dependency is async on purpose: FastAPI would run a plain ``def`` in a
+    # worker thread, and what the loop keeps must only be read from the event loop's thread.
+    runtime: Runtime = request.app.state.runtime
+    return runtime
+
+
+RuntimeDep = Annotated[Runtime, Depends(get_runtime)]

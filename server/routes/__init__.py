@@ -1,0 +1,18 @@
+"""One APIRouter per concern; :data:`ROUTERS` is what the app factory includes."""
+
+from fastapi import APIRouter
+
+from server.routes import events, faults, health, mode, paths, schema, sim, state, views, ws
+
+ROUTERS: list[APIRouter] = [
+    health.router,
+    state.router,
+    paths.router,
+    mode.router,
+    faults.router,
+    sim.router,
+    events.router,
+    schema.router,
+    views.router,
+    ws.router,
+]

@@ -1,0 +1,200 @@
+"""``/ws/telemetry``: the frames out, the commands in.
+
+On connection the client gets a ``hello`` frame, then every telemetry, nail and event frame the
+loop publishes (through its own bounded buffer, see :mod:`server.hub`). Each text frame it sends
+is one command, answered by an ``ack`` or an ``error`` frame with the command's id. A frame that
+cannot be a command (binary, too large, not JSON, not an object, wrong shape, unknown name,
+invalid arguments) gets an ``error`` frame; the connection stays open and nothing changes.
+"""
+
+import asyncio
+import contextlib
+import json
+import logging
+import time
+from collections.abc import Mapping
+from typing import Any
+
+from fastapi import APIRouter, WebSocket, WebSocketDisconnect
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from starlette.websockets import WebSocketState
+
+from server import commands
+from server.deps import Runtime
+from server.errors import ApiError, FieldError, from_pydantic
+from server.frames import dumps
+from server.hub import ChannelClosedError, ClientChannel
+from server.schemas import MAX_ID_CHARS, WS_SCHEMA_VERSION
+from server.version import VERSION
+
+log = logging.getLogger(__name__)
+
+router = APIRouter(tags=["websocket"])
+
+#: Close code sent to clients when the service shuts down ("going away").
+GOING_AWAY = 1001
+#: Longest wait for a close frame to go out.
+CLOSE_TIMEOUT_S = 1.0
+
+
+class _Envelope(BaseModel):
+    """A command frame before its arguments are looked at."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+    type: str
+    id: Any = None  # checked by _usable_id, for a plainer message than a union's
+    name: str = Field(max_length=64)
+    args: dict[str, Any] | None = None
+
+
+def error_frame(command_id: Any, exc: ApiError) -> dict[str, Any]:
+    return {
+        "type": "error",
+        "id": command_id,
+        "code": exc.status,
+        "detail": exc.detail,
+        "errors": [e.model_dump() for e in exc.errors],
+    }
+
+
+def _usable_id(value: Any) -> bool:
+    """Whether an answer can carry this id (so that even a refusal names its command)."""
+    if value is None:
+        return True
+    if isinstance(value, str):
+        return len(value) <= MAX_ID_CHARS
+    return isinstance(value, int) and not isinstance(value, bool) and -(2**63) <= value < 2**63
+
+
+async def answer(runtime: Runtime, message: Mapping[str, Any]) -> dict[str, Any]:
+    """The ack or error frame for one received WebSocket message."""
+    text = message.get("text")
+    if text is None:
+        return error_frame(
+            None, ApiError(400, "binary frames are not accepted: send commands as JSON text")
+        )
+    limit = runtime.settings.ws_max_message_bytes
+    size = len(text.encode("utf-8", "surrogatepass"))
+    if size > limit:
+        return error_frame(
+            None, ApiError(413, f"a frame of {size} bytes exceeds the limit of {limit} bytes")
+        )
+    try:
+        data = json.loads(text)
+    except (ValueError, RecursionError) as exc:
+        return error_frame(None, ApiError(400, f"the frame is not valid JSON ({exc})"))
+    if not isinstance(data, dict):
+        return error_frame(
+            None,
+            ApiError(400, f"a command must be a JSON object, not {type(data).__name__}"),
+        )
+    command_id = data.get("id")
+    if not _usable_id(command_id):
+        return error_frame(
+            None,
+            ApiError(
+                422,
+                errors=[
+                    FieldError(
+                        field="id",
+                        reason=f"must be a string of at most {MAX_ID_CHARS} characters, "
+                        "a 64-bit integer or null",
+                        type="id_type",
+                    )
+                ],
+            ),
+        )
+    try:
+        envelope = _Envelope.model_validate(data)
+    except ValidationError as exc:
+        return error_frame(command_id, ApiError(422, errors=from_pydantic(exc.errors(), drop=())))
+    if envelope.type != "command":
+        return error_frame(
+            command_id,
+            ApiError(
+                422,
+                errors=[
+                    FieldError(
+                        field="type",
+                        reason=f"expected 'command', got {envelope.type[:40]!r}",
+                        type="literal_error",
+                    )
+                ],
+            ),
+        )
+    try:
+        command = commands.parse(envelope.name, envelope.args)
+        result = await runtime.loop.submit(command)
+    except ApiError as exc:
+        return error_frame(command_id, exc)
+    return {
+        "type": "ack",
+        "id": command_id,
+        "name": envelope.name,
+        "result": result.model_dump(mode="json") if isinstance(result, BaseModel) else result,
+    }
+
+
+async def _close(websocket: WebSocket, code: int = 1000) -> None:
+    """Close politely if the client is still there, without waiting long on one that stopped
+    reading (its close frame could wait behind a full send buffer)."""
+    if (
+        websocket.client_state == WebSocketState.CONNECTED
+        and websocket.application_state == WebSocketState.CONNECTED
+    ):
+        with contextlib.suppress(Exception):
+            await asyncio.wait_for(websocket.close(code), CLOSE_TIMEOUT_S)
+
+
+async def _pump(websocket: WebSocket, channel: ClientChannel) -> None:
+    """Write the channel's frames to the socket, for as long as both last."""
+    try:
+        while True:
+            text = await channel.get()
+            channel.sending_since = time.monotonic()
+            await websocket.send_text(text)
+            channel.sending_since = None
+            channel.sent += 1
+    except ChannelClosedError:
+        await _close(websocket, GOING_AWAY)
+    except Exception as exc:  # the client went away mid-send
+        log.debug("client %d: send failed: %r", channel.client_id, exc)
+
+
+@router.websocket("/ws/telemetry")
+async def telemetry(websocket: WebSocket) -> None:
+    runtime: Runtime = websocket.app.state.runtime
+    await websocket.accept()
+    hub = runtime.hub
+    loop = runtime.loop
+    channel = hub.connect()
+    hub.send_to(
+        channel,
+        dumps(
+            {
+                "type": "hello",
+                "schema_version": WS_SCHEMA_VERSION,
+                "server_version": VERSION,
+                "twins": loop.twin_names,
+                "stream_rate_hz": runtime.settings.stream_rate_hz,
+                "last_event_id": loop.last_event_id,
+                "status": loop.status().model_dump(mode="json"),
+            }
+        ),
+    )
+    pump = asyncio.create_task(_pump(websocket, channel))
+    try:
+        while not pump.done():
+            message = await websocket.receive()
+            if message["type"] == "websocket.disconnect":
+                break
+            reply = await answer(runtime, message)
+            hub.send_to(channel, dumps(reply))
+    except (WebSocketDisconnect, RuntimeError):
+        pass  # the client is gone; receive() after a close raises RuntimeError
+    finally:
+        hub.disconnect(channel)
+        pump.cancel()
+        await asyncio.wait({pump})
+        await _close(websocket)

@@ -1,0 +1,71 @@
+"""The viser scene beside the service: frames in, GUI commands out.
+
+The loop hands the bridge every frame of its first twin (:meth:`SimLoop.add_observer`), on the
+event loop's thread; the bridge rebuilds the scene's path and nails when the path revision
+changes and passes telemetry and nail frames on. GUI callbacks arrive on viser's threads and go
+back through :meth:`SimLoop.submit_threadsafe`, the same queue and validation as REST: the
+scene never touches a twin.
+"""
+
+import logging
+from typing import Any
+
+from server.commands import parse
+from server.errors import ApiError
+from server.loop import SimLoop
+from server.scene import TwinScene
+from server.settings import ServerSettings
+
+log = logging.getLogger(__name__)
+
+
+class SceneBridge:
+    """Owns the viser scene of one app."""
+
+    def __init__(self, settings: ServerSettings, loop: SimLoop) -> None:
+        self._loop = loop
+        self._path_rev = -1
+        self.scene = TwinScene(
+            settings.host,
+            settings.viser_port,
+            self._on_command,
+            rate_hz=settings.viser_rate_hz,
+        )
+
+    def start(self) -> None:
+        self.scene.start()
+        self._loop.add_observer(self.on_frame)
+
+    def stop(self) -> None:
+        self.scene.stop()
+
+    @property
+    def url(self) -> str:
+        return self.scene.url
+
+    def on_frame(self, frame: dict[str, Any]) -> None:
+        kind = frame.get("type")
+        if kind == "telemetry":
+            if frame["path_rev"] != self._path_rev:
+                info = self._loop.path_info
+                self.scene.set_path(info.waypoints, info.closed, info.nails, preset=info.preset)
+                self._path_rev = frame["path_rev"]
+            if not self.scene.update(frame) and frame["state"] != "running":
+                self.scene.flush()  # a paused or faulted run sends few frames: show the last
+        elif kind == "nail":
+            self.scene.nail_event(frame)
+
+    def _on_command(self, name: str, args: dict[str, Any]) -> None:
+        """A GUI action, on one of viser's threads."""
+        try:
+            future = self._loop.submit_threadsafe(parse(name, args))
+        except (ApiError, RuntimeError) as exc:
+            log.warning("scene command %s refused: %s", name, exc)
+            return
+        future.add_done_callback(self._report)
+
+    @staticmethod
+    def _report(future: Any) -> None:
+        exc = future.exception()
+        if exc is not None:
+            log.warning("scene command failed: %s", exc)

@@ -1,0 +1,509 @@
+"""The service's message schemas: REST requests and responses, WebSocket frames.
+
+Requests are kept apart from responses. Request models are strict at the edge: no unknown
+fields, no NaN or infinity (Python's ``json`` module reads ``NaN`` and ``1e999`` as floats, so
+finiteness is checked here, where the field can be named), no strings for numbers or booleans,
+and list lengths bounded before anything reaches the twin. The twin's own validation
+(:class:`twin.PathConfig`, :class:`twin.GyroDrift`, :class:`twin.NailMapConfig`) then runs on
+what passes, in :mod:`server.commands`.
+
+The WebSocket messages are versioned by :data:`WS_SCHEMA_VERSION` and published as one JSON
+Schema (:func:`ws_json_schema`, ``GET /api/schema/ws``).
+"""
+
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, StrictBool, StrictFloat, StrictInt, TypeAdapter
+
+from server.settings import MAX_SPEED, MIN_SPEED
+from twin.paths import MAX_COORDINATE_M, MAX_WAYPOINTS
+
+#: Version of the WebSocket message schema; a change that breaks a client bumps it.
+WS_SCHEMA_VERSION = 1
+
+#: Largest explicit nail list a request may carry.
+MAX_NAILS = 10_000
+#: Most base steps one single-step command may ask for (one simulated minute at 1 ms).
+MAX_STEP_STEPS = 60_000
+
+Point = tuple[StrictFloat, StrictFloat]
+LoopState = Literal["running", "paused", "fault"]
+
+
+class Request(BaseModel):
+    """Base of the request bodies: frozen, no unknown fields, finite numbers only."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
+
+
+class Response(BaseModel):
+    """Base of the response bodies and frames."""
+
+    model_config = ConfigDict(frozen=True)
+
+
+# ---------------------------------------------------------------------------------- requests
+
+
+class PathRequest(Request):
+    """A new path: a preset, or waypoints; optionally how the nails are laid along it."""
+
+    preset: Literal["trapezoid", "curve"] | None = Field(
+        None, description="A preset path: 'trapezoid' (closed) or 'curve' (open S curve)."
+    )
+    waypoints: list[Point] | None = Field(
+        None,
+        max_length=MAX_WAYPOINTS,
+        description=(
+            f"Polyline vertices [x, y] in metres, in the order of travel: 2 to {MAX_WAYPOINTS} "
+            f"(3 for a closed path), |x|, |y| <= {MAX_COORDINATE_M:g} m, no repeated points."
+        ),
+    )
+    closed: StrictBool | None = Field(
+        None, description="Whether the last waypoint joins the first (waypoints only)."
+    )
+    nail_spacing_m: StrictFloat | None = Field(
+        None, description="Lay a nail every this many metres of path (0.1 to 100)."
+    )
+    nail_first_at_m: StrictFloat | None = Field(
+        None, description="Arc length of the first nail from the start (0 to 100)."
+    )
+    nails: list[Point] | None = Field(
+        None,
+        max_length=MAX_NAILS,
+        description=f"An explicit nail map [x, y] in metres (at most {MAX_NAILS}); replaces spacing.",
+    )
+
+
+class ModeRequest(Request):
+    """A mode by name, or switches over the current one (or over the named one)."""
+
+    mode: Literal["improved", "conventional"] | None = Field(
+        None, description="'improved' (all three improvements) or 'conventional' (none)."
+    )
+    heading_filter: StrictBool | None = Field(None, description="Heading from the Kalman filter.")
+    fuzzy_pid: StrictBool | None = Field(None, description="Fuzzy self-tuning of the speed PID.")
+    nail_correction: StrictBool | None = Field(None, description="Drift removal at the nails.")
+
+
+class GyroDriftRequest(Request):
+    """A gyro drift injected from now on: a bias step plus a ramp."""
+
+    bias_dps: StrictFloat = Field(0.0, description="Bias step in °/s (|bias| <= 50).")
+    ramp_dps_per_s: StrictFloat = Field(
+        0.0, description="Bias ramp in °/s per second (|ramp| <= 5)."
+    )
+
+
+class SpeedRequest(Request):
+    """The speed factor: simulated seconds per wall-clock second."""
+
+    speed: StrictFloat = Field(ge=MIN_SPEED, le=MAX_SPEED, description="Speed factor.")
+
+
+class StepRequest(Request):
+    """Advance a paused simulation by whole base steps."""
+
+    steps: StrictInt = Field(
+        1, ge=1, le=MAX_STEP_STEPS, description="Base steps (1 ms each by default)."
+    )
+
+
+class ResetRequest(Request):
+    """Restart the run from the start of the path, optionally with another seed."""
+
+    seed: StrictInt | None = Field(None, ge=0, le=2**63 - 1, description="Seed of the new run.")
+
+
+class NoArgs(Request):
+    """A command without arguments."""
+
+
+# --------------------------------------------------------------------------------- responses
+
+
+class Pose(Response):
+    x_m: float = Field(description="x on the floor, m.")
+    y_m: float = Field(description="y on the floor, m.")
+    yaw_rad: float = Field(description="Yaw counter-clockwise from +x, rad, in (−π, π].")
+
+
+class ModeInfo(Response):
+    name: Literal["improved", "conventional", "custom"] = Field(
+        description="'custom' when only some of the improvements are on."
+    )
+    heading_filter: bool
+    fuzzy_pid: bool
+    nail_correction: bool
+
+
+class GyroDriftInfo(Response):
+    bias_dps: float = Field(description="Injected bias step, °/s.")
+    ramp_dps_per_s: float = Field(description="Injected bias ramp, °/s per second.")
+    active: bool = Field(description="Whether a non-zero drift is injected.")
+    since_t_s: float | None = Field(description="Simulated time of the injection.")
+
+
+class FaultsInfo(Response):
+    gyro_drift: GyroDriftInfo
+    kinds: list[str] = Field(description="The fault kinds that can be injected.")
+
+
+class SimStatus(Response):
+    """Where the simulation stands."""
+
+    state: LoopState
+    paused: bool = Field(description="Paused by a command (the state may also be 'fault').")
+    speed: float = Field(description="Speed factor.")
+    t_s: float = Field(description="Simulated time since the reset.")
+    step: int = Field(description="Base steps since the reset.")
+    run: int = Field(description="Counts resets and path changes since start-up.")
+    seed: int
+    fault: str | None = Field(description="Why the loop is in the fault state.")
+    lag_s: float = Field(description="Simulated seconds the twin is behind the wall clock.")
+
+
+class PresetInfo(Response):
+    name: str
+    closed: bool
+    length_m: float
+    waypoints: list[tuple[float, float]]
+
+
+class PathInfo(Response):
+    """The path being driven and its nails."""
+
+    preset: str | None
+    closed: bool
+    length_m: float
+    waypoints: list[tuple[float, float]]
+    vertex_s_m: list[float] = Field(description="Arc length of each waypoint from the start.")
+    nails: list[tuple[float, float]] = Field(description="Surveyed nail positions [x, y], m.")
+    nail_spacing_m: float | None = Field(description="Spacing, or null for an explicit list.")
+    path_rev: int = Field(description="Counts path changes since start-up.")
+    run: int
+
+
+class Metrics(Response):
+    """The running figures of the run (the paper's Table 3 and a few more)."""
+
+    samples: int
+    mean_abs_x_dev_m: float
+    mean_abs_y_dev_m: float
+    heading_rms_error_rad: float
+    inertial_heading_rms_error_rad: float
+    max_cross_track_m: float
+    max_heading_error_rad: float
+    laps: int
+    distance_m: float
+
+
+class MetricsInfo(Response):
+    twin: str
+    t_s: float
+    run: int
+    mode: ModeInfo
+    metrics: Metrics
+
+
+class LoopHealth(Response):
+    state: Literal["starting", "running", "paused", "fault", "stopped"]
+    ticks: int
+    overruns: int = Field(description="Ticks that took longer than their period.")
+    t_s: float
+    speed: float
+    lag_s: float = Field(description="Simulated seconds behind the wall clock now.")
+    slipped_s: float = Field(description="Simulated seconds given up because the twin lagged.")
+    sim_rate: float = Field(description="Measured simulated seconds per wall second (last 1 s).")
+    step_cost_us: float = Field(description="Measured wall time of one base step.")
+    fault: str | None
+    uptime_s: float
+
+
+class StreamHealth(Response):
+    clients: int
+    published: int = Field(description="Frames published to the hub since start-up.")
+    sent: int = Field(description="Frames written to clients.")
+    dropped: int = Field(description="Stale frames dropped for slow clients.")
+    stalled: int = Field(description="Clients whose last send has waited over a second.")
+    stream_rate_hz: float
+
+
+class Health(Response):
+    status: Literal["ok", "fault", "down"]
+    version: str
+    loop: LoopHealth
+    stream: StreamHealth
+
+
+# ------------------------------------------------------------------------- websocket frames
+
+
+class Headings(Response):
+    true_rad: float = Field(description="True yaw.")
+    filtered_rad: float = Field(description="The heading filter's estimate.")
+    inertial_rad: float = Field(description="The inertial unit's integrated gyro angle.")
+
+
+class Wheel(Response):
+    setpoint_rad_s: float
+    measured_rad_s: float = Field(description="Encoder speed estimate.")
+    true_rad_s: float
+    voltage_v: float
+    current_a: float
+
+
+class Gains(Response):
+    kp: float
+    ki: float
+    kd: float
+
+
+class Wheels(Response):
+    left: Wheel
+    right: Wheel
+
+
+class WheelGains(Response):
+    left: Gains
+    right: Gains
+
+
+class FaultState(Response):
+    gyro_drift: GyroDriftInfo
+    gyro_bias_rad_s: float = Field(description="The gyro's whole bias now (truth).")
+    injected_drift_rad_s: float = Field(description="The injected part of it.")
+
+
+class Guidance(Response):
+    v_cmd_m_s: float
+    omega_cmd_rad_s: float
+    progress_m: float
+    cross_track_m: float
+    ref_x_m: float
+    ref_y_m: float
+    finished: bool = Field(description="The end of an open path is reached.")
+
+
+class FilterInfo(Response):
+    heading_rad: float
+    drift_rad: float
+    innovation_rad: float | None = Field(description="null before the first update.")
+    innovation_variance_rad2: float | None
+    p_heading_rad2: float
+    p_cross_rad2: float
+    p_drift_rad2: float
+
+
+class HelloFrame(Response):
+    """Sent once on connection."""
+
+    type: Literal["hello"]
+    schema_version: int
+    server_version: str
+    twins: list[str]
+    stream_rate_hz: float
+    last_event_id: int = Field(description="Cursor for GET /api/events?since= to catch up.")
+    status: SimStatus
+
+
+class TelemetryFrame(Response):
+    """The state of one twin, at the stream rate (and after every command)."""
+
+    type: Literal["telemetry"]
+    seq: int = Field(description="Increases by one per frame of this twin.")
+    twin: str
+    wall_time: float = Field(description="Unix time at which the frame's snapshot was taken.")
+    t_s: float = Field(description="Simulated time since the reset.")
+    step: int
+    run: int
+    seed: int
+    state: LoopState
+    speed: float
+    path_rev: int
+    mode: ModeInfo
+    true_pose: Pose
+    estimate: Pose
+    dead_reckoning: Pose
+    headings: Headings
+    wheels: Wheels
+    gains: WheelGains = Field(description="The speed loops' PID gains (fuzzy-tuned or fixed).")
+    faults: FaultState
+    guidance: Guidance
+    filter: FilterInfo
+    metrics: Metrics
+
+
+class NailFrame(Response):
+    """One pass of the sensor bar over a nail, sent the tick it happens."""
+
+    type: Literal["nail"]
+    id: int = Field(description="Event-log id (GET /api/events).")
+    twin: str
+    wall_time: float
+    t_s: float
+    run: int
+    kind: Literal["read", "ambiguous", "clipped", "unmatched", "missed"] = Field(
+        description="read: used; clipped: not used; unmatched: no map nail; missed: not seen."
+    )
+    nail_id: int
+    nail_x_m: float
+    nail_y_m: float
+    delta_d_m: float | None = Field(description="Measured lateral offset (eq. 12); null if none.")
+    correction_m: float = Field(description="Shift of the estimate across the path.")
+    heading_correction_rad: float
+    estimate_before: Pose
+    estimate_after: Pose
+    true_bar_offset_m: float | None
+
+
+EventKind = Literal["mode", "path", "fault", "sim", "loop", "finished"]
+
+
+class EventFrame(Response):
+    """A change of mode, path, fault or simulation state, or of the loop's health."""
+
+    type: Literal["event"]
+    id: int = Field(description="Event-log id (GET /api/events).")
+    twin: str
+    wall_time: float
+    t_s: float
+    run: int
+    kind: EventKind
+    data: dict[str, Any]
+
+
+#: Longest string id a command may carry.
+MAX_ID_CHARS = 128
+
+CommandId = Annotated[str, Field(max_length=MAX_ID_CHARS)] | StrictInt | None
+
+
+class AckFrame(Response):
+    """A command was carried out."""
+
+    type: Literal["ack"]
+    id: CommandId
+    name: str
+    result: dict[str, Any] = Field(description="What the matching REST call returns.")
+
+
+class ErrorFrame(Response):
+    """A command or frame was refused; nothing changed."""
+
+    type: Literal["error"]
+    id: CommandId = Field(description="The command's id, or null if it could not be read.")
+    code: int = Field(description="The HTTP status the same refusal gets over REST.")
+    detail: str
+    errors: list[dict[str, str]] = Field(description="[{field, reason, type}, ...]")
+
+
+class EventsPage(Response):
+    """Events with ids greater than ``since``, newest last."""
+
+    events: list[NailFrame | EventFrame]
+    next: int = Field(description="Pass as ?since= to get what comes after.")
+    first_id: int = Field(description="Oldest id still kept (the log is bounded).")
+    truncated: bool = Field(description="Events after `since` were already dropped from the log.")
+
+
+# ---------------------------------------------------------------------------- client frames
+
+
+class _Command(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+    type: Literal["command"]
+    id: CommandId = Field(None, description="Echoed in the ack or error frame.")
+
+
+class SetPathCommand(_Command):
+    name: Literal["set_path"]
+    args: PathRequest
+
+
+class SetModeCommand(_Command):
+    name: Literal["set_mode"]
+    args: ModeRequest
+
+
+class SetGyroDriftCommand(_Command):
+    name: Literal["set_gyro_drift"]
+    args: GyroDriftRequest
+
+
+class ClearGyroDriftCommand(_Command):
+    name: Literal["clear_gyro_drift"]
+    args: NoArgs = Field(default_factory=NoArgs)
+
+
+class PauseCommand(_Command):
+    name: Literal["pause"]
+    args: NoArgs = Field(default_factory=NoArgs)
+
+
+class ResumeCommand(_Command):
+    name: Literal["resume"]
+    args: NoArgs = Field(default_factory=NoArgs)
+
+
+class StepCommand(_Command):
+    name: Literal["step"]
+    args: StepRequest = Field(default_factory=StepRequest)
+
+
+class ResetCommand(_Command):
+    name: Literal["reset"]
+    args: ResetRequest = Field(default_factory=ResetRequest)
+
+
+class SetSpeedCommand(_Command):
+    name: Literal["set_speed"]
+    args: SpeedRequest
+
+
+CommandFrame = Annotated[
+    SetPathCommand
+    | SetModeCommand
+    | SetGyroDriftCommand
+    | ClearGyroDriftCommand
+    | PauseCommand
+    | ResumeCommand
+    | StepCommand
+    | ResetCommand
+    | SetSpeedCommand,
+    Field(discriminator="name"),
+]
+
+ServerFrame = Annotated[
+    HelloFrame | TelemetryFrame | NailFrame | EventFrame | AckFrame | ErrorFrame,
+    Field(discriminator="type"),
+]
+
+server_frame_adapter: TypeAdapter[Any] = TypeAdapter(ServerFrame)
+command_frame_adapter: TypeAdapter[Any] = TypeAdapter(CommandFrame)
+
+
+def ws_json_schema() -> dict[str, Any]:
+    """The JSON Schema (2020-12) of every WebSocket message, both ways, with its version."""
+    server = server_frame_adapter.json_schema()
+    client = command_frame_adapter.json_schema()
+    defs: dict[str, Any] = {**server.pop("$defs", {}), **client.pop("$defs", {})}
+    defs["ServerMessage"] = {"description": "A frame the service sends.", **server}
+    defs["ClientMessage"] = {"description": "A command a client sends.", **client}
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "$id": f"urn:agv-twin:ws:v{WS_SCHEMA_VERSION}",
+        "title": "agv-twin WebSocket messages (/ws/telemetry)",
+        "version": WS_SCHEMA_VERSION,
+        "oneOf": [{"$ref": "#/$defs/ServerMessage"}, {"$ref": "#/$defs/ClientMessage"}],
+        "$defs": defs,
+    }
+
+
+class ViewsInfo(Response):
+    """Where the views of the twin are served."""
+
+    viser_url: str | None = Field(
+        description="Address of the viser 3-D scene as the service binds it; null when off."
+    )

@@ -1,0 +1,68 @@
+"""Running the app under uvicorn with the service's settings.
+
+The listening socket is made here rather than by uvicorn so that its send buffer can be set:
+Linux hands the listener's buffer sizes to every connection it accepts.
+"""
+
+import socket
+
+import uvicorn
+
+from server.app import create_app
+from server.settings import ServerSettings
+
+#: The WebSocket protocol layer closes a connection on a frame this many times the command
+#: limit; frames between the two limits get an error frame and the connection stays open.
+PROTOCOL_SIZE_FACTOR = 16
+
+
+def uvicorn_config(settings: ServerSettings) -> uvicorn.Config:
+    return uvicorn.Config(
+        create_app(settings),
+        host=settings.host,
+        port=settings.api_port,
+        log_level=settings.log_level,
+        ws_max_size=settings.ws_max_message_bytes * PROTOCOL_SIZE_FACTOR,
+        # A shutdown should not wait on clients that stopped reading.
+        timeout_graceful_shutdown=5,
+    )
+
+
+def listening_socket(settings: ServerSettings) -> socket.socket:
+    """The bound, listening socket of the service."""
+    family, kind, proto, _name, address = socket.getaddrinfo(
+        settings.host, settings.api_port, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE
+    )[0]
+    sock = socket.socket(family, kind, proto)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    if settings.socket_send_buffer_bytes:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, settings.socket_send_buffer_bytes)
+    sock.bind(address)
+    sock.listen(2048)
+    sock.set_inheritable(True)
+    return sock
+
+
+def addresses(settings: ServerSettings) -> dict[str, str]:
+    """Where to point a browser or a client."""
+    base = f"{settings.host}:{settings.api_port}"
+    built = (settings.static_dir / "index.html").is_file()
+    return {
+        "dashboard": f"http://{base}/" + ("" if built else " (no dashboard built yet)"),
+        "api": f"http://{base}/api",
+        "docs": f"http://{base}/docs",
+        "telemetry": f"ws://{base}/ws/telemetry",
+        "viser": f"http://{settings.host}:{settings.viser_port}/"
+        if settings.scene
+        else "(off: --no-scene)",
+    }
+
+
+def serve(settings: ServerSettings) -> None:
+    """Run until interrupted."""
+    config = uvicorn_config(settings)
+    sock = listening_socket(settings)
+    try:
+        uvicorn.Server(config).run(sockets=[sock])
+    finally:
+        sock.close()

@@ -1,0 +1,165 @@
+"""How the service runs: ports, rates, seed and the twin's configuration file.
+
+Every setting comes from the environment (prefix ``AGV_TWIN_``, e.g. ``AGV_TWIN_API_PORT=9000``)
+or from the flags of ``agv-twin serve``, which win over the environment. The twin's own
+parameters are not settings: they live in a :class:`twin.TwinConfig`, loaded from
+``config_file`` (JSON or YAML) when one is given.
+"""
+
+import json
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+from pydantic import Field, ValidationError, model_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from twin import TwinConfig
+
+#: Slowest and fastest speed factors the loop accepts (simulated seconds per wall second).
+MIN_SPEED = 0.1
+MAX_SPEED = 50.0
+
+#: The repository's dashboard folder; it is served at ``/`` once it holds an ``index.html``.
+DEFAULT_STATIC_DIR = Path(__file__).resolve().parent.parent / "static"
+
+
+class ServerSettings(BaseSettings):
+    """The service's settings, with the defaults a user gets."""
+
+    model_config = SettingsConfigDict(env_prefix="AGV_TWIN_", extra="ignore", frozen=True)
+
+    host: str = Field("127.0.0.1", description="Interface to listen on (loopback by default).")
+    api_port: int = Field(
+        8000, ge=0, le=65535, description="Port of the REST API, WebSocket and dashboard."
+    )
+    viser_port: int = Field(
+        8080,
+        ge=0,
+        le=65535,
+        description="Port of the viser 3-D scene (its own server; 0 takes a free port).",
+    )
+    scene: bool = Field(True, description="Serve the viser 3-D scene beside the API.")
+    tick_rate_hz: float = Field(
+        100.0, gt=0.0, le=1000.0, description="Wall-clock ticks of the loop per second."
+    )
+    stream_rate_hz: float = Field(
+        50.0, gt=0.0, le=1000.0, description="Telemetry frames per second on the WebSocket."
+    )
+    viser_rate_hz: float = Field(
+        30.0, gt=0.0, le=240.0, description="Scene updates per second of the viser view."
+    )
+    seed: int = Field(0, ge=0, le=2**63 - 1, description="Seed of the first run.")
+    config_file: Path | None = Field(
+        None, description="A TwinConfig as JSON or YAML; the twin's defaults without one."
+    )
+    speed: float = Field(
+        1.0, ge=MIN_SPEED, le=MAX_SPEED, description="Initial speed factor (sim s per wall s)."
+    )
+    start_paused: bool = Field(False, description="Start with the simulation paused.")
+    tick_budget: float = Field(
+        0.75,
+        gt=0.0,
+        le=0.95,
+        description=(
+            "Share of a tick the twin may use to catch up with the wall clock; the rest is kept "
+            "for the sockets, so a slow machine loses simulated time rather than responsiveness."
+        ),
+    )
+    slice_s: float = Field(
+        0.002,
+        gt=0.0,
+        le=0.05,
+        description="Longest stretch the twin runs without handing control back to the sockets.",
+    )
+    max_lag_s: float = Field(
+        0.5,
+        gt=0.0,
+        le=60.0,
+        description=(
+            "Largest backlog, in wall seconds, the simulated clock may fall behind before the "
+            "rest is given up (reported as slipped time)."
+        ),
+    )
+    socket_send_buffer_bytes: int = Field(
+        65_536,
+        ge=0,
+        le=16 * 1_048_576,
+        description=(
+            "Kernel send buffer of each connection (0: the system's autotuning, up to megabytes). "
+            "A small one makes a client that stops reading back up at once, so its stale "
+            "frames are dropped in the service instead of queueing for seconds in the kernel."
+        ),
+    )
+    max_body_bytes: int = Field(
+        1_048_576, ge=1024, le=64 * 1_048_576, description="Largest HTTP request body."
+    )
+    ws_max_message_bytes: int = Field(
+        65_536, ge=1024, le=16 * 1_048_576, description="Largest WebSocket command frame."
+    )
+    client_telemetry_slots: int = Field(
+        2,
+        ge=1,
+        le=1000,
+        description="Telemetry frames queued per client; older ones are dropped as stale.",
+    )
+    client_event_slots: int = Field(
+        256,
+        ge=1,
+        le=100_000,
+        description="Nail, event, ack and error frames queued per client before the oldest drop.",
+    )
+    event_log_size: int = Field(
+        10_000, ge=10, le=1_000_000, description="Events kept for GET /api/events."
+    )
+    command_timeout_s: float = Field(
+        10.0, gt=0.0, le=600.0, description="How long a request waits for the loop to answer."
+    )
+    log_level: Literal["critical", "error", "warning", "info", "debug"] = Field(
+        "info", description="Log level of the service and uvicorn."
+    )
+    static_dir: Path = Field(
+        DEFAULT_STATIC_DIR, description="Dashboard folder served at / when it has an index.html."
+    )
+
+    @model_validator(mode="after")
+    def _stream_within_ticks(self) -> "ServerSettings":
+        if self.stream_rate_hz > self.tick_rate_hz:
+            raise ValueError(
+                f"stream_rate_hz ({self.stream_rate_hz:g}) cannot exceed tick_rate_hz "
+                f"({self.tick_rate_hz:g}): frames are published on ticks"
+            )
+        return self
+
+
+class ConfigFileError(ValueError):
+    """The twin configuration file cannot be read or is not a valid TwinConfig."""
+
+
+def load_twin_config(path: Path | None) -> TwinConfig:
+    """The TwinConfig in a JSON or YAML file (by suffix; JSON is tried first otherwise)."""
+    if path is None:
+        return TwinConfig()
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigFileError(f"cannot read the twin configuration {path}: {exc}") from exc
+    data: Any
+    try:
+        if path.suffix.lower() in (".yaml", ".yml"):
+            data = yaml.safe_load(text)
+        elif path.suffix.lower() == ".json":
+            data = json.loads(text)
+        else:
+            try:
+                data = json.loads(text)
+            except json.JSONDecodeError:
+                data = yaml.safe_load(text)
+    except (json.JSONDecodeError, yaml.YAMLError) as exc:
+        raise ConfigFileError(f"{path} is neither valid JSON nor YAML: {exc}") from exc
+    if data is None:
+        data = {}
+    try:
+        return TwinConfig.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigFileError(f"{path} is not a valid TwinConfig:\n{exc}") from exc

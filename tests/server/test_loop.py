@@ -1,0 +1,139 @@
+"""The loop's clock on a fake wall clock: exact catch-up, no drift, lag and slip when slow.
+
+The loop is started without its task (``start(run=False)``) and ticked by hand, so the wall
+time of each tick is chosen by the test.
+"""
+
+import asyncio
+import math
+import random
+from typing import Any
+
+from server.commands import Pause, Resume, SetSpeed, Step
+from server.events import EventLog
+from server.hub import Hub
+from server.loop import SimLoop
+from server.schemas import TelemetryFrame, server_frame_adapter
+from server.settings import ServerSettings
+from twin import TwinConfig
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.now = 1000.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+def make_loop(
+    names: tuple[str, ...] = ("main",), **settings: Any
+) -> tuple[SimLoop, FakeClock, Hub]:
+    # A one-second tick budget: the CPU time the twin takes never cuts a hand-made tick short
+    # (except where a test asks for a small budget).
+    settings = {"tick_rate_hz": 1.0, "stream_rate_hz": 1.0, **settings}
+    clock = FakeClock()
+    hub = Hub(telemetry_slots=2, event_slots=1000)
+    loop = SimLoop(
+        ServerSettings(**settings), TwinConfig(), hub, EventLog(1000), clock=clock, names=names
+    )
+    return loop, clock, hub
+
+
+def test_the_clock_catches_up_exactly_without_drift() -> None:
+    async def body() -> None:
+        loop, clock, _hub = make_loop(speed=2.0)
+        await loop.start(run=False)
+        start = clock.now
+        rng = random.Random(1)
+        # Irregular, late and early ticks: the step count is always the one the wall asks for.
+        for _ in range(60):
+            clock.now += rng.uniform(0.001, 0.03)
+            await loop.tick(clock.now)
+            expected = math.floor((clock.now - start) * 2.0 / 0.001 + 1e-6)
+            assert loop.status().step == expected
+        assert loop.status().lag_s == 0.0
+
+    asyncio.run(body())
+
+
+def test_speed_change_and_pause_reanchor_the_clock() -> None:
+    async def body() -> None:
+        loop, clock, _hub = make_loop(speed=1.0)
+        await loop.start(run=False)
+        clock.now += 0.1
+        await loop.tick(clock.now)
+        assert loop.status().step == 100
+        await loop.execute(SetSpeed(speed=5.0))
+        clock.now += 0.1
+        await loop.tick(clock.now)
+        assert loop.status().step == 100 + 500
+        await loop.execute(Pause())
+        clock.now += 10.0  # a long pause costs no simulated time
+        await loop.tick(clock.now)
+        await loop.execute(Step(steps=7))
+        assert loop.status().step == 607
+        await loop.execute(Resume())
+        clock.now += 0.01
+        await loop.tick(clock.now)
+        assert loop.status().step == 607 + 50
+
+    asyncio.run(body())
+
+
+def test_a_machine_too_slow_lags_then_slips_and_says_so() -> None:
+    async def body() -> None:
+        # A tiny budget per tick stands for a slow machine.
+        loop, clock, _hub = make_loop(
+            speed=1.0, tick_rate_hz=100.0, tick_budget=0.001, max_lag_s=0.5
+        )
+        await loop.start(run=False)
+        clock.now += 30.0  # 30 000 steps asked at once
+        await loop.tick(clock.now)
+        status = loop.status()
+        health = loop.health()
+        assert status.step < 30_000
+        assert status.lag_s == 0.5  # the backlog kept is max_lag_s × speed
+        assert health.slipped_s > 29.0
+        assert math.isclose(health.slipped_s + status.lag_s + status.t_s, 30.0, abs_tol=1e-9)
+        # Caught up: the lag is worked off tick by tick, nothing more is slipped.
+        slipped = health.slipped_s
+        for _ in range(200):
+            clock.now += 0.001
+            await loop.tick(clock.now)
+        assert loop.status().lag_s < 0.5
+        assert loop.health().slipped_s == slipped
+
+    asyncio.run(body())
+
+
+def test_frames_follow_the_stream_rate_not_the_tick_rate() -> None:
+    async def body() -> None:
+        loop, clock, hub = make_loop(tick_rate_hz=200.0, stream_rate_hz=50.0)
+        await loop.start(run=False)
+        published = hub.published
+        for _ in range(200):  # one second of ticks
+            clock.now += 0.005
+            await loop.tick(clock.now)
+        frames = hub.published - published
+        assert 49 <= frames <= 51
+
+    asyncio.run(body())
+
+
+def test_several_twins_step_in_lockstep() -> None:
+    async def body() -> None:
+        loop, clock, hub = make_loop(names=("improved", "conventional"))
+        channel = hub.connect()
+        await loop.start(run=False)
+        clock.now += 0.2
+        await loop.tick(clock.now)
+        seen: dict[str, dict[str, Any]] = {}
+        while channel.pending:
+            frame = server_frame_adapter.validate_json(await channel.get())
+            if isinstance(frame, TelemetryFrame):
+                seen[frame.twin] = frame.model_dump()
+        assert set(seen) == {"improved", "conventional"}
+        assert seen["improved"]["step"] == seen["conventional"]["step"] == 200
+
+    asyncio.run(body())

@@ -1,0 +1,640 @@
+"""The viser scene: nodes, poses, throttling, trails, nail flashes, the panel and a real client.
+
+Each test starts a real :class:`viser.ViserServer` on a free loopback port and stops it at the
+end. Time is a fake clock handed to the scene, so the throttle and the countdowns are exact.
+User actions are simulated the way viser handles a client's ``GuiUpdateMessage`` (store the
+value, run the callbacks with the client in the event); one test sends that message over a
+real WebSocket instead.
+"""
+
+import math
+import socket
+import threading
+import time
+import urllib.request
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import msgspec
+import numpy as np
+import pytest
+import viser
+import zstandard
+from viser import _messages as viser_messages
+from websockets.sync.client import connect
+from websockets.sync.connection import Connection
+from websockets.typing import Subprotocol
+
+from server.scene import (
+    FLASH_RGB,
+    FLASH_S,
+    FLASH_SCALE,
+    HOLD_S,
+    LABEL_S,
+    NAIL_RGB,
+    SceneStartError,
+    TwinScene,
+    path_segments,
+    wrap_rad,
+    yaw_to_wxyz,
+)
+
+TRAPEZOID = [(0.0, 0.0), (4.0, 0.0), (3.0, 2.0), (1.0, 2.0)]
+NAILS = [(1.0, 0.0), (2.0, 0.0), (3.0, 0.0)]
+#: Stands in for the ClientHandle viser puts in the event of a client's action.
+CLIENT: Any = object()
+
+VEHICLE_PARTS = ("body", "wheel_left", "wheel_right", "sensor_bar")
+EXPECTED_NODES = {
+    "/floor",
+    "/path",
+    "/agv",
+    "/ghost",
+    *(f"/agv/{part}" for part in VEHICLE_PARTS),
+    *(f"/ghost/{part}" for part in VEHICLE_PARTS),
+    "/headings/true",
+    "/headings/filtered",
+    "/headings/inertial",
+    "/trails/true",
+    "/trails/estimate",
+    "/nails/0",
+    "/nails/1",
+    "/nails/2",
+}
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.now = 1000.0
+
+    def __call__(self) -> float:
+        return self.now
+
+    def advance(self, seconds: float) -> None:
+        self.now += seconds
+
+
+class Commands:
+    """What the scene handed to on_command; appended to from viser's thread pool."""
+
+    def __init__(self) -> None:
+        self.calls: list[tuple[str, dict[str, Any]]] = []
+        self._lock = threading.Lock()
+
+    def __call__(self, name: str, args: dict[str, Any]) -> None:
+        with self._lock:
+            self.calls.append((name, args))
+
+    def wait_for(self, call: tuple[str, dict[str, Any]], timeout_s: float = 5.0) -> None:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            with self._lock:
+                if call in self.calls:
+                    return
+            time.sleep(0.01)
+        raise AssertionError(f"{call} never arrived; got {self.calls}")
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        return int(probe.getsockname()[1])
+
+
+def frame(
+    t_s: float,
+    x: float = 1.0,
+    y: float = 0.5,
+    yaw: float = 0.3,
+    *,
+    estimate: tuple[float, float, float] | None = None,
+    filtered: float | None = None,
+    inertial: float | None = None,
+    mode: str = "improved",
+    switches: tuple[bool, bool, bool] = (True, True, True),
+    speed: float = 1.0,
+    drift: tuple[float, float] = (0.0, 0.0),
+    cross_track_m: float = 0.0,
+) -> dict[str, Any]:
+    ex, ey, eyaw = estimate if estimate is not None else (x + 0.02, y - 0.01, yaw + 0.01)
+    return {
+        "t_s": t_s,
+        "true_pose": {"x_m": x, "y_m": y, "yaw_rad": yaw},
+        "estimate": {"x_m": ex, "y_m": ey, "yaw_rad": eyaw},
+        "headings": {
+            "true_rad": yaw,
+            "filtered_rad": yaw + 0.01 if filtered is None else filtered,
+            "inertial_rad": yaw + 0.05 if inertial is None else inertial,
+        },
+        "cross_track_m": cross_track_m,
+        "mode": {
+            "name": mode,
+            "heading_filter": switches[0],
+            "fuzzy_pid": switches[1],
+            "nail_correction": switches[2],
+        },
+        "metrics": {
+            "mean_abs_x_dev_m": 0.0123,
+            "mean_abs_y_dev_m": 0.0045,
+            "heading_rms_error_rad": math.radians(0.5),
+            "laps": 2,
+            "samples": 99,
+        },
+        "faults": {"gyro_drift": {"bias_dps": drift[0], "ramp_dps_per_s": drift[1]}},
+        "speed_factor": speed,
+        "state": "running",
+        "unrelated": {"ignored": True},
+    }
+
+
+def user_sets(handle: Any, value: Any) -> None:
+    """What viser does with a client's update of an input (GuiApi._handle_gui_updates)."""
+    handle._impl.value = value
+    for callback in list(handle._impl.update_cb):
+        callback(viser.GuiEvent(client=CLIENT, client_id=0, target=handle))
+
+
+def user_clicks(button: Any) -> None:
+    user_sets(button, True)
+
+
+def rotate(wxyz: np.ndarray, v: tuple[float, float, float]) -> np.ndarray:
+    w, x, y, z = wxyz
+    r = np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+    return r @ np.asarray(v)
+
+
+@pytest.fixture
+def clock() -> FakeClock:
+    return FakeClock()
+
+
+@pytest.fixture
+def commands() -> Commands:
+    return Commands()
+
+
+@pytest.fixture
+def make_scene(clock: FakeClock, commands: Commands) -> Iterator[Callable[..., TwinScene]]:
+    started: list[TwinScene] = []
+
+    def make(**options: Any) -> TwinScene:
+        options.setdefault("clock", clock)
+        port = options.pop("port", free_port())
+        scene = TwinScene("127.0.0.1", port, commands, **options)
+        scene.start()
+        started.append(scene)
+        return scene
+
+    yield make
+    for scene in started:
+        scene.stop()
+
+
+@pytest.fixture
+def scene(make_scene: Callable[..., TwinScene]) -> TwinScene:
+    scene = make_scene()
+    scene.set_path(TRAPEZOID, True, NAILS, preset="trapezoid")
+    return scene
+
+
+# ---------------------------------------------------------------------------------------------
+# Geometry helpers.
+
+
+def test_yaw_quaternion_turns_x_onto_the_heading() -> None:
+    for yaw in (0.0, 0.7, math.pi / 2, -2.5, math.pi):
+        q = np.array(yaw_to_wxyz(yaw))
+        assert np.linalg.norm(q) == pytest.approx(1.0)
+        np.testing.assert_allclose(
+            rotate(q, (1.0, 0.0, 0.0)), (math.cos(yaw), math.sin(yaw), 0.0), atol=1e-12
+        )
+    np.testing.assert_allclose(yaw_to_wxyz(math.pi / 2), (math.sqrt(0.5), 0, 0, math.sqrt(0.5)))
+
+
+def test_wrap_and_path_segments() -> None:
+    assert wrap_rad(math.pi + 0.1) == pytest.approx(-math.pi + 0.1)
+    assert wrap_rad(-math.pi - 0.1) == pytest.approx(math.pi - 0.1)
+    closed = path_segments(TRAPEZOID, True)
+    assert closed.shape == (4, 2, 3)
+    np.testing.assert_allclose(closed[-1], [[1.0, 2.0, 0.0], [0.0, 0.0, 0.0]])
+    assert path_segments(TRAPEZOID, False).shape == (3, 2, 3)
+
+
+# ---------------------------------------------------------------------------------------------
+# Serving.
+
+
+def test_the_page_is_served_over_http(scene: TwinScene) -> None:
+    assert scene.url == f"http://127.0.0.1:{scene.port}"
+    with urllib.request.urlopen(scene.url, timeout=5) as response:
+        assert response.status == 200
+        page = response.read().decode("utf-8", "replace")
+    assert "<html" in page.lower()
+
+
+def test_port_zero_takes_a_free_port(make_scene: Callable[..., TwinScene]) -> None:
+    scene = make_scene(port=0)
+    assert scene.port > 0
+    assert scene.url.endswith(f":{scene.port}")
+
+
+def test_a_busy_port_is_refused_unless_viser_may_move_on(
+    make_scene: Callable[..., TwinScene],
+) -> None:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        with pytest.raises(SceneStartError, match=str(port)):
+            make_scene(port=port)
+        moved = make_scene(port=port, strict_port=False)
+        assert moved.port != port
+        assert moved.started
+
+
+def test_lifecycle_errors(make_scene: Callable[..., TwinScene], commands: Commands) -> None:
+    idle = TwinScene("127.0.0.1", 0, commands)
+    with pytest.raises(RuntimeError, match="start"):
+        idle.update(frame(0.0))
+    with pytest.raises(ValueError):
+        TwinScene("127.0.0.1", 70000, commands)
+    scene = make_scene()
+    with pytest.raises(RuntimeError, match="already"):
+        scene.start()
+    with pytest.raises(ValueError, match="two waypoints"):
+        scene.set_path([(0.0, 0.0)], False, [])
+    scene.stop()
+    scene.stop()
+    assert not scene.started
+    # Started again on the same port, it is built afresh.
+    scene.start()
+    scene.set_path(TRAPEZOID, True, NAILS)
+    assert set(scene.node_names) >= EXPECTED_NODES
+
+
+# ---------------------------------------------------------------------------------------------
+# The scene.
+
+
+def test_the_scene_has_every_node(scene: TwinScene) -> None:
+    assert set(scene.node_names) >= EXPECTED_NODES
+    path = scene.node("/path")
+    assert path.points.shape == (4, 2, 3)
+    nail = scene.node("/nails/1")
+    np.testing.assert_allclose(nail.position[:2], NAILS[1])
+    # The wheels lie on their sides at the track's half-width; the bar is ahead of the axle.
+    left, right = scene.node("/agv/wheel_left"), scene.node("/agv/wheel_right")
+    assert left.position[1] == pytest.approx(0.15) and right.position[1] == pytest.approx(-0.15)
+    np.testing.assert_allclose(np.abs(rotate(left.wxyz, (0, 0, 1))), (0, 1, 0), atol=1e-12)
+    assert left.radius == pytest.approx(0.05)
+    assert scene.node("/agv/sensor_bar").position[0] == pytest.approx(0.15)
+    assert scene.node("/ghost/body").opacity < 1.0
+    assert scene.node("/agv/body").opacity is None
+
+
+def test_a_new_path_rebuilds_the_path_and_nails_and_clears_the_trails(
+    scene: TwinScene, clock: FakeClock
+) -> None:
+    for i in range(5):
+        clock.advance(0.2)
+        scene.update(frame(0.1 * i, x=0.1 * i))
+    assert scene.node("/trails/true").visible
+    scene.set_path([(0.0, 0.0), (5.0, 0.0), (5.0, 3.0)], False, [(2.5, 0.0)])
+    assert "/nails/1" not in scene.node_names and "/nails/2" not in scene.node_names
+    np.testing.assert_allclose(scene.node("/nails/0").position[:2], (2.5, 0.0))
+    assert scene.node("/path").points.shape == (2, 2, 3)
+    assert not scene.node("/trails/true").visible
+    assert not scene.node("/trails/estimate").visible
+    assert scene.controls["path_preset"].value == "custom"
+    scene.set_path(TRAPEZOID, True, NAILS, preset="curve")
+    assert scene.controls["path_preset"].value == "curve"
+
+
+def test_poses_follow_the_frames(scene: TwinScene, clock: FakeClock) -> None:
+    for i, (x, y, yaw) in enumerate([(1.0, 0.5, 0.3), (2.0, 1.5, -2.0), (-1.0, 3.0, 3.0)]):
+        clock.advance(0.1)
+        f = frame(0.1 * i, x, y, yaw, estimate=(x + 0.1, y - 0.2, yaw + 0.05))
+        assert scene.update(f)
+        agv, ghost = scene.node("/agv"), scene.node("/ghost")
+        np.testing.assert_allclose(agv.position, (x, y, 0.0))
+        np.testing.assert_allclose(agv.wxyz, yaw_to_wxyz(yaw))
+        np.testing.assert_allclose(ghost.position, (x + 0.1, y - 0.2, 0.0))
+        np.testing.assert_allclose(ghost.wxyz, yaw_to_wxyz(yaw + 0.05))
+        for key, heading in (("true", yaw), ("filtered", yaw + 0.01), ("inertial", yaw + 0.05)):
+            arrow = scene.node(f"/headings/{key}")
+            np.testing.assert_allclose(arrow.position[:2], (x, y))
+            np.testing.assert_allclose(arrow.wxyz, yaw_to_wxyz(heading))
+    assert scene.render_count == 3
+
+
+def test_updates_are_throttled_to_the_rate_and_the_latest_is_kept(
+    scene: TwinScene, clock: FakeClock
+) -> None:
+    rendered = 0
+    for i in range(100):  # 100 Hz for a second
+        rendered += scene.update(frame(0.01 * i, x=0.01 * i))
+        clock.advance(0.01)
+    assert 29 <= rendered <= 31
+    assert scene.render_count == rendered
+
+    clock.advance(1.0)
+    assert scene.update(frame(2.0, x=5.0))
+    assert not scene.update(frame(2.01, x=6.0))  # too soon: skipped, kept
+    assert scene.node("/agv").position[0] == pytest.approx(5.0)
+    assert scene.flush()
+    assert scene.node("/agv").position[0] == pytest.approx(6.0)
+    assert not scene.flush()  # nothing left to show
+
+    slow = scene.render_count
+    for i in range(10):  # slower than the rate: every frame shows
+        clock.advance(0.05)
+        assert scene.update(frame(3.0 + 0.05 * i))
+    assert scene.render_count == slow + 10
+
+
+def test_trails_are_bounded_and_follow_both_poses(
+    make_scene: Callable[..., TwinScene], clock: FakeClock
+) -> None:
+    scene = make_scene(trail_points=50)
+    scene.set_path(TRAPEZOID, True, NAILS)
+    for i in range(200):
+        clock.advance(0.2)
+        scene.update(frame(0.1 * i, x=0.05 * i, estimate=(0.05 * i, 0.3, 0.0)))
+    true_trail = scene.node("/trails/true").points
+    estimate_trail = scene.node("/trails/estimate").points
+    assert true_trail.shape == (50, 3) and estimate_trail.shape == (50, 3)
+    np.testing.assert_allclose(true_trail[-1, :2], (0.05 * 199, 0.5), rtol=1e-6)
+    np.testing.assert_allclose(estimate_trail[:, 1], 0.3, rtol=1e-6)
+
+    # Standing still adds nothing; simulated time going back (a reset) starts afresh.
+    for _ in range(10):
+        clock.advance(0.2)
+        scene.update(frame(30.0, x=0.05 * 199))
+    assert scene.node("/trails/true").points.shape == (50, 3)
+    clock.advance(0.2)
+    scene.update(frame(0.0, x=0.0))
+    assert scene.node("/trails/true").points.shape == (1, 3)
+    assert scene.chart_data("heading")[0].tolist() == [0.0]
+
+
+def test_a_nail_flashes_and_is_labelled(scene: TwinScene, clock: FakeClock) -> None:
+    scene.update(frame(0.0))
+    scene.nail_event(
+        {
+            "nail_id": 1,
+            "x_m": 2.0,
+            "y_m": 0.0,
+            "delta_d_m": 0.0042,
+            "correction_m": -0.0021,
+            "kind": "read",
+        }
+    )
+    nail = scene.node("/nails/1")
+    assert nail.color == FLASH_RGB["read"] and nail.scale == FLASH_SCALE
+    assert scene.flashing == {1}
+    label = scene.node("/nail_labels/1")
+    assert label.visible
+    assert "+4.2 mm" in label.text and "-2.1 mm" in label.text
+    np.testing.assert_allclose(label.position[:2], NAILS[1])
+
+    clock.advance(FLASH_S * 0.6)
+    scene.update(frame(0.1))
+    assert scene.flashing == {1}
+    clock.advance(FLASH_S * 0.6)
+    scene.update(frame(0.2))
+    assert scene.flashing == frozenset()
+    assert nail.color == NAIL_RGB and nail.scale == 1.0
+    assert label.visible
+    clock.advance(LABEL_S)
+    scene.update(frame(0.3))
+    assert not label.visible
+
+    # A missed nail has no Δd; the service's own nail frame names the position nail_x_m.
+    scene.nail_event(
+        {"nail_id": 2, "nail_x_m": 3.0, "nail_y_m": 0.0, "delta_d_m": None, "kind": "missed"}
+    )
+    assert scene.node("/nails/2").color == FLASH_RGB["missed"]
+    assert "Δd —" in scene.node("/nail_labels/2").text
+    # A reading near no nail of the map is labelled where it was read.
+    scene.nail_event(
+        {"nail_id": -1, "x_m": 0.5, "y_m": 1.0, "delta_d_m": 0.01, "kind": "unmatched"}
+    )
+    np.testing.assert_allclose(scene.node("/nail_labels/unmatched").position[:2], (0.5, 1.0))
+    assert scene.flashing == {2}
+
+
+def test_charts_and_metrics_follow_the_frames(scene: TwinScene, clock: FakeClock) -> None:
+    yaw = math.pi - 0.01
+    # The filtered heading just across ±π from the truth is 0.02 rad off, not 2π.
+    for i in range(3):
+        clock.advance(0.2)
+        scene.update(
+            frame(
+                0.5 * i, yaw=yaw, filtered=-math.pi + 0.01, inertial=yaw - 0.1, cross_track_m=0.004
+            )
+        )
+    t, filtered, inertial = scene.chart_data("heading")
+    np.testing.assert_allclose(t, [0.0, 0.5, 1.0])
+    np.testing.assert_allclose(filtered, math.degrees(0.02), rtol=1e-6)
+    np.testing.assert_allclose(inertial, math.degrees(-0.1), rtol=1e-6)
+    _, cross_track = scene.chart_data("cross_track")
+    np.testing.assert_allclose(cross_track, 4.0)
+    metrics = scene.markdown("metrics")
+    assert "12.3 mm" in metrics and "4.5 mm" in metrics and "0.500 °" in metrics
+    assert "| laps | 2 |" in metrics
+    assert "**running**" in scene.markdown("status")
+
+
+def test_the_service_frame_shape_is_understood(scene: TwinScene, clock: FakeClock) -> None:
+    f = frame(1.0)
+    del f["speed_factor"], f["cross_track_m"]
+    f["speed"] = 4.0
+    f["guidance"] = {"cross_track_m": -0.002}
+    clock.advance(0.2)
+    scene.update(f)
+    assert scene.controls["speed"].value == pytest.approx(4.0)
+    assert scene.chart_data("cross_track")[1].tolist() == [pytest.approx(-2.0)]
+    # Only the poses, headings and time are required.
+    minimal = {k: f[k] for k in ("t_s", "true_pose", "estimate", "headings")}
+    clock.advance(0.2)
+    assert scene.update(minimal)
+
+
+# ---------------------------------------------------------------------------------------------
+# The panel.
+
+
+def test_every_control_hands_its_command_over(scene: TwinScene, commands: Commands) -> None:
+    controls = scene.controls
+    user_sets(controls["mode"], "conventional")
+    user_sets(controls["mode"], "custom")  # shows an ablation; nothing to send
+    user_sets(controls["fuzzy_pid"], False)
+    user_sets(controls["path_preset"], "curve")
+    user_sets(controls["path_preset"], "custom")
+    user_sets(controls["drift_bias"], 0.5)
+    user_sets(controls["drift_ramp"], 0.01)
+    user_clicks(controls["drift_apply"])
+    user_clicks(controls["drift_clear"])
+    for button in ("pause", "resume", "reset"):
+        user_clicks(controls[button])
+    user_sets(controls["speed"], 5.0)
+    assert commands.calls == [
+        ("set_mode", {"mode": "conventional"}),
+        ("set_mode", {"heading_filter": True, "fuzzy_pid": False, "nail_correction": True}),
+        ("set_path", {"preset": "curve"}),
+        ("set_gyro_drift", {"bias_dps": 0.5, "ramp_dps_per_s": 0.01}),
+        ("clear_gyro_drift", {}),
+        ("pause", {}),
+        ("resume", {}),
+        ("reset", {}),
+        ("set_speed", {"speed": 5.0}),
+    ]
+
+
+def test_the_panel_follows_the_frames_without_sending_commands(
+    scene: TwinScene, clock: FakeClock, commands: Commands
+) -> None:
+    controls = scene.controls
+    clock.advance(0.2)
+    scene.update(
+        frame(0.0, mode="custom", switches=(True, False, True), speed=3.0, drift=(0.2, 0.01))
+    )
+    assert controls["mode"].value == "custom"
+    assert [controls[k].value for k in ("heading_filter", "fuzzy_pid", "nail_correction")] == [
+        True,
+        False,
+        True,
+    ]
+    assert controls["speed"].value == pytest.approx(3.0)
+    assert (controls["drift_bias"].value, controls["drift_ramp"].value) == (0.2, 0.01)
+    clock.advance(0.2)
+    scene.update(frame(0.1, mode="conventional", switches=(False, False, False), speed=50.0))
+    assert controls["mode"].value == "conventional"
+    assert controls["speed"].value == pytest.approx(20.0)  # shown at the slider's end
+    assert commands.calls == []
+
+    # The drift fields are the user's draft until the reported drift changes.
+    user_sets(controls["drift_bias"], 1.5)
+    clock.advance(0.2)
+    scene.update(frame(0.2, mode="conventional", switches=(False, False, False)))
+    assert controls["drift_bias"].value == 1.5
+    clock.advance(0.2)
+    scene.update(frame(0.3, mode="conventional", switches=(False, False, False), drift=(0.7, 0)))
+    assert controls["drift_bias"].value == 0.7
+    assert commands.calls == []
+
+
+def test_a_control_just_changed_is_not_flipped_back_by_frames_in_flight(
+    scene: TwinScene, clock: FakeClock, commands: Commands
+) -> None:
+    mode = scene.controls["mode"]
+    user_sets(mode, "conventional")
+    clock.advance(0.2)
+    scene.update(frame(0.0, mode="improved"))  # sent before the loop took the command
+    assert mode.value == "conventional"
+    clock.advance(HOLD_S)
+    scene.update(frame(0.1, mode="improved"))  # the loop refused it: the truth wins
+    assert mode.value == "improved"
+    assert commands.calls == [("set_mode", {"mode": "conventional"})]
+
+
+def test_read_only_disables_the_controls_and_ignores_clients(
+    make_scene: Callable[..., TwinScene], clock: FakeClock, commands: Commands
+) -> None:
+    scene = make_scene(read_only=True)
+    scene.set_path(TRAPEZOID, True, NAILS)
+    assert scene.read_only
+    assert scene.controls and all(control.disabled for control in scene.controls.values())
+    user_sets(scene.controls["mode"], "conventional")
+    user_clicks(scene.controls["pause"])
+    user_sets(scene.controls["speed"], 7.0)
+    assert commands.calls == []
+    clock.advance(0.2)
+    scene.update(frame(0.0, mode="improved"))
+    assert scene.controls["mode"].value == "improved"  # still shows the truth
+
+
+# ---------------------------------------------------------------------------------------------
+# A real client.
+
+
+def _decode(raw: bytes) -> list[dict[str, Any]]:
+    """One viser window: lengths, zstd-compressed msgpack, then raw buffers."""
+    inner_size = int.from_bytes(raw[:8], "little")
+    compressed_size = int.from_bytes(raw[8:16], "little")
+    inner = zstandard.ZstdDecompressor().decompress(
+        raw[16 : 16 + compressed_size], max_output_size=inner_size
+    )
+    messages: list[dict[str, Any]] = msgspec.msgpack.decode(inner)["messages"]
+    return messages
+
+
+def _receive_until(
+    ws: Connection, done: Callable[[list[dict[str, Any]]], bool], timeout_s: float = 10.0
+) -> list[dict[str, Any]]:
+    messages: list[dict[str, Any]] = []
+    deadline = time.monotonic() + timeout_s
+    while not done(messages):
+        remaining = deadline - time.monotonic()
+        if remaining <= 0:
+            raise AssertionError("the scene never arrived")
+        raw = ws.recv(timeout=remaining)
+        assert isinstance(raw, bytes)
+        messages += _decode(raw)
+    return messages
+
+
+def _send(ws: Connection, message: dict[str, Any]) -> None:
+    ws.send(msgspec.msgpack.encode(message))
+
+
+def test_a_browser_client_gets_the_scene_and_its_actions_reach_on_command(
+    scene: TwinScene, clock: FakeClock, commands: Commands
+) -> None:
+    clock.advance(0.2)
+    scene.update(frame(0.0))
+    wanted = {"/agv/body", "/ghost/body", "/path", "/nails/2", "/trails/true"}
+
+    def complete(messages: list[dict[str, Any]]) -> bool:
+        names = {m.get("name") for m in messages}
+        labels = {m["props"].get("label") for m in messages if m["type"] == "GuiDropdownMessage"}
+        return wanted <= names and "Mode" in labels
+
+    with connect(
+        f"ws://127.0.0.1:{scene.port}",
+        subprotocols=[Subprotocol(f"viser-v{viser.__version__}")],
+        max_size=None,
+        open_timeout=5,
+    ) as ws:
+        messages = _receive_until(ws, complete)
+        mode_uuid = next(
+            m["uuid"]
+            for m in messages
+            if m["type"] == "GuiDropdownMessage" and m["props"]["label"] == "Mode"
+        )
+        # viser counts a client as connected once it reports its camera.
+        camera = viser_messages.ViewerCameraMessage(
+            wxyz=(1.0, 0.0, 0.0, 0.0),
+            position=(0.0, -5.0, 5.0),
+            fov=1.0,
+            near=0.01,
+            far=100.0,
+            image_height=480,
+            image_width=640,
+            look_at=(0.0, 0.0, 0.0),
+            up_direction=(0.0, 0.0, 1.0),
+        )
+        _send(ws, camera.as_serializable_dict())
+        _send(
+            ws,
+            {"type": "GuiUpdateMessage", "uuid": mode_uuid, "updates": {"value": "conventional"}},
+        )
+        commands.wait_for(("set_mode", {"mode": "conventional"}))
+        assert scene.client_count == 1
