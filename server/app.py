@@ -25,7 +25,7 @@ from server.limits import BodySizeLimitMiddleware
 from server.loop import SimLoop, TwinFactory
 from server.routes import ROUTERS
 from server.scene_bridge import SceneBridge
-from server.settings import ServerSettings, load_twin_config
+from server.settings import ServerSettings, load_scenario_for
 from server.version import VERSION
 from twin import TwinConfig
 
@@ -77,7 +77,10 @@ def create_app(
     ``twin_factory`` builds the twins (tests use it to plant a failing one)."""
     settings = settings or ServerSettings()
     # Read the configuration now, so that a bad file stops the start-up with its reason.
-    config = twin_config if twin_config is not None else load_twin_config(settings.config_file)
+    config, seed = load_scenario_for(settings)
+    if twin_config is not None:
+        config = twin_config
+    settings = settings.model_copy(update={"seed": seed})
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:

@@ -90,11 +90,12 @@ def settings_from_args(args: argparse.Namespace) -> Any:
 def _serve(args: argparse.Namespace) -> int:
     # The service's imports are heavy; `agv-twin experiment` and `--version` do without them.
     from server.serve import addresses, serve
-    from server.settings import ConfigFileError, load_twin_config
+    from server.settings import load_scenario_for
+    from twin.scenario import ConfigFileError
 
     try:
         settings = settings_from_args(args)
-        load_twin_config(settings.config_file)
+        load_scenario_for(settings)
     except ValidationError as exc:
         print(f"agv-twin serve: invalid settings:\n{exc}", file=sys.stderr)
         return 2

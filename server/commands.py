@@ -20,10 +20,12 @@ from server.schemas import (
     NoArgs,
     PathRequest,
     ResetRequest,
+    ScenarioRequest,
     SpeedRequest,
     StepRequest,
 )
-from twin import GyroDrift, NailMapConfig, PathConfig
+from twin import GyroDrift, NailMapConfig, PathConfig, TwinConfig
+from twin.scenario import ConfigFileError, scenario_from_tree
 
 
 @dataclass(frozen=True, slots=True)
@@ -74,9 +76,37 @@ class SetSpeed:
     speed: float
 
 
+@dataclass(frozen=True, slots=True)
+class LoadScenario:
+    config: TwinConfig
+    seed: int | None
+
+
 Command = (
-    SetPath | SetMode | SetGyroDrift | ClearGyroDrift | Pause | Resume | Step | Reset | SetSpeed
+    SetPath
+    | SetMode
+    | SetGyroDrift
+    | ClearGyroDrift
+    | Pause
+    | Resume
+    | Step
+    | Reset
+    | SetSpeed
+    | LoadScenario
 )
+
+
+def build_scenario(request: ScenarioRequest) -> LoadScenario:
+    """A scenario document (the shape of a scenario file, CSV inline) as a command."""
+    try:
+        scenario = scenario_from_tree(request.model_dump(), source="", csv_inline=True)
+    except ConfigFileError as exc:
+        errors = []
+        for line in str(exc).splitlines():
+            where, _, reason = line.removeprefix(": ").partition(": ")
+            errors.append(FieldError(field=where, reason=reason or where, type="invalid"))
+        raise invalid(errors) from None
+    return LoadScenario(config=scenario.config, seed=scenario.seed)
 
 
 def invalid(errors: list[FieldError]) -> ApiError:
@@ -194,6 +224,7 @@ COMMANDS: dict[str, CommandSpec] = {
         CommandSpec(
             "set_speed", SpeedRequest, lambda r: SetSpeed(speed=r.speed), "PUT /api/sim/speed"
         ),
+        CommandSpec("load_scenario", ScenarioRequest, build_scenario, "PUT /api/scenario"),
     )
 }
 

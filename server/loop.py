@@ -46,6 +46,7 @@ from server import frames
 from server.commands import (
     ClearGyroDrift,
     Command,
+    LoadScenario,
     Pause,
     Reset,
     Resume,
@@ -140,7 +141,7 @@ class SimLoop:
         self._died: str | None = None
         self._stopped = False
 
-        self.seed = settings.seed
+        self.seed = settings.seed or 0  # create_app resolves it against the scenario file
         self.speed = settings.speed
         self.paused = settings.start_paused
         self.fault: str | None = None
@@ -309,6 +310,8 @@ class SimLoop:
                 return self.status()
             case Step(steps=steps):
                 return await self._single_step(steps)
+            case LoadScenario():
+                return await self._load_scenario(command)
             case SetSpeed(speed=speed):
                 self.speed = speed
                 self._reanchor()
@@ -316,6 +319,23 @@ class SimLoop:
                 self._refresh()
                 return self.status()
         raise ApiError(500, f"unknown command {command!r}")
+
+    async def _load_scenario(self, command: LoadScenario) -> SimStatus:
+        seed = self.seed if command.seed is None else command.seed
+        try:
+            twins = await self._build(command.config, seed)
+        except Exception as exc:
+            raise ApiError(
+                422, f"the twin cannot run this scenario: {type(exc).__name__}: {exc}"
+            ) from None
+        self._base_config = command.config
+        self._install(twins, command.config, seed, path_changed=True)
+        self._event(
+            "scenario",
+            {"seed": seed, "preset": command.config.path.preset, "mode": command.config.mode.name},
+        )
+        self._publish_all()
+        return self.status()
 
     async def _set_path(self, command: SetPath) -> PathInfo:
         nails = NailMapConfig.model_validate(

@@ -115,6 +115,19 @@ class ResetRequest(Request):
     seed: StrictInt | None = Field(None, ge=0, le=2**63 - 1, description="Seed of the new run.")
 
 
+class ScenarioRequest(BaseModel):
+    """A scenario, as in a scenario file: configuration fields merged into the defaults (e.g.
+    ``{"gyro": {"turn_on_bias_sigma_dps": 0.02}}``), an optional seed, and an optional nail map
+    as CSV text (header ``x_m,y_m[,id]``). The run restarts with it."""
+
+    model_config = ConfigDict(frozen=True, extra="allow", allow_inf_nan=False)
+
+    seed: StrictInt | None = Field(None, ge=0, le=2**63 - 1, description="Seed of the new run.")
+    nail_map_csv: str | None = Field(
+        None, max_length=4_000_000, description="A nail map as CSV text: x_m,y_m[,id]."
+    )
+
+
 class NoArgs(Request):
     """A command without arguments."""
 
@@ -357,7 +370,7 @@ class NailFrame(Response):
     true_bar_offset_m: float | None
 
 
-EventKind = Literal["mode", "path", "fault", "sim", "loop", "finished"]
+EventKind = Literal["mode", "path", "fault", "sim", "loop", "finished", "scenario"]
 
 
 class EventFrame(Response):
@@ -462,6 +475,11 @@ class SetSpeedCommand(_Command):
     args: SpeedRequest
 
 
+class LoadScenarioCommand(_Command):
+    name: Literal["load_scenario"]
+    args: ScenarioRequest = Field(default_factory=ScenarioRequest)
+
+
 CommandFrame = Annotated[
     SetPathCommand
     | SetModeCommand
@@ -471,7 +489,8 @@ CommandFrame = Annotated[
     | ResumeCommand
     | StepCommand
     | ResetCommand
-    | SetSpeedCommand,
+    | SetSpeedCommand
+    | LoadScenarioCommand,
     Field(discriminator="name"),
 ]
 

@@ -6,15 +6,14 @@ parameters are not settings: they live in a :class:`twin.TwinConfig`, loaded fro
 ``config_file`` (JSON or YAML) when one is given.
 """
 
-import json
 from pathlib import Path
-from typing import Any, Literal
+from typing import Literal
 
-import yaml
-from pydantic import Field, ValidationError, model_validator
+from pydantic import Field, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from twin import TwinConfig
+from twin.scenario import load_scenario
 
 #: Slowest and fastest speed factors the loop accepts (simulated seconds per wall second).
 MIN_SPEED = 0.1
@@ -49,9 +48,18 @@ class ServerSettings(BaseSettings):
     viser_rate_hz: float = Field(
         30.0, gt=0.0, le=240.0, description="Scene updates per second of the viser view."
     )
-    seed: int = Field(0, ge=0, le=2**63 - 1, description="Seed of the first run.")
+    seed: int | None = Field(
+        None,
+        ge=0,
+        le=2**63 - 1,
+        description="Seed of the first run; the scenario file's, or 0, when not given.",
+    )
     config_file: Path | None = Field(
-        None, description="A TwinConfig as JSON or YAML; the twin's defaults without one."
+        None,
+        description=(
+            "A scenario file (JSON or YAML: configuration overrides, seed, nail-map CSV; see "
+            "twin.scenario); the twin's defaults without one."
+        ),
     )
     speed: float = Field(
         1.0, ge=MIN_SPEED, le=MAX_SPEED, description="Initial speed factor (sim s per wall s)."
@@ -132,34 +140,9 @@ class ServerSettings(BaseSettings):
         return self
 
 
-class ConfigFileError(ValueError):
-    """The twin configuration file cannot be read or is not a valid TwinConfig."""
-
-
-def load_twin_config(path: Path | None) -> TwinConfig:
-    """The TwinConfig in a JSON or YAML file (by suffix; JSON is tried first otherwise)."""
-    if path is None:
-        return TwinConfig()
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigFileError(f"cannot read the twin configuration {path}: {exc}") from exc
-    data: Any
-    try:
-        if path.suffix.lower() in (".yaml", ".yml"):
-            data = yaml.safe_load(text)
-        elif path.suffix.lower() == ".json":
-            data = json.loads(text)
-        else:
-            try:
-                data = json.loads(text)
-            except json.JSONDecodeError:
-                data = yaml.safe_load(text)
-    except (json.JSONDecodeError, yaml.YAMLError) as exc:
-        raise ConfigFileError(f"{path} is neither valid JSON nor YAML: {exc}") from exc
-    if data is None:
-        data = {}
-    try:
-        return TwinConfig.model_validate(data)
-    except ValidationError as exc:
-        raise ConfigFileError(f"{path} is not a valid TwinConfig:\n{exc}") from exc
+def load_scenario_for(settings: ServerSettings) -> tuple[TwinConfig, int]:
+    """The twin configuration and the first seed: the scenario file's (if any), with the
+    settings' seed winning over the file's."""
+    scenario = load_scenario(settings.config_file)
+    seed = settings.seed if settings.seed is not None else scenario.seed
+    return scenario.config, 0 if seed is None else seed

@@ -385,7 +385,7 @@ class SensorBar:
 
         ``nails``: (along, lateral) of each nail in the bar frame, m. ``noise_left`` and
         ``noise_right``: standard normal draws for the two channels' read noise. The twin reads
-        at 200 Hz while a nail is near; this path spares it the array work of :meth:`read`.
+        at the navigation rate while a nail is near; this path spares it the array work of :meth:`read`.
         """
         k = MU0_OVER_4PI * self.config.moment_am2 * GAUSS_PER_TESLA
         h2 = self._depth * self._depth

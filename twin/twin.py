@@ -7,7 +7,7 @@ One base step (1 ms by default) runs, in pipeline order:
 2. the true motion of the vehicle from the wheels' true rotations (slip, unequal wheels, track
    error) and the encoders' quantised counts;
 
-every ``navigation_every`` steps (200 Hz):
+every ``navigation_every`` steps (100 Hz):
 
 3. the gyro sample and the inertial unit's angle; the odometry increments of the encoders; the
    dead reckoning (encoders alone, eqs. 1 and 13–15); the heading filter (eqs. 2–9); the navigation

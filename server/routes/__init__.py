@@ -2,7 +2,19 @@
 
 from fastapi import APIRouter
 
-from server.routes import events, faults, health, mode, paths, schema, sim, state, views, ws
+from server.routes import (
+    events,
+    faults,
+    health,
+    mode,
+    paths,
+    scenario,
+    schema,
+    sim,
+    state,
+    views,
+    ws,
+)
 
 ROUTERS: list[APIRouter] = [
     health.router,
@@ -11,6 +23,7 @@ ROUTERS: list[APIRouter] = [
     mode.router,
     faults.router,
     sim.router,
+    scenario.router,
     events.router,
     schema.router,
     views.router,

@@ -63,11 +63,20 @@ def observable(client: TestClient) -> dict[str, Any]:
     }
 
 
-@pytest.fixture(autouse=True)
-def _no_scene_in_process(monkeypatch: pytest.MonkeyPatch) -> None:
+@pytest.fixture(scope="session", autouse=True)
+def _no_scene_in_process() -> Iterator[None]:
     """Apps built in the test process serve no viser scene (it would take port 8080 each
-    time); the real server in its subprocess does, on a free port."""
-    monkeypatch.setenv("AGV_TWIN_SCENE", "false")
+    time); the real server in its subprocess does, on a free port. Session-wide, so that
+    module-scoped apps see it too."""
+    before = os.environ.get("AGV_TWIN_SCENE")
+    os.environ["AGV_TWIN_SCENE"] = "false"
+    try:
+        yield
+    finally:
+        if before is None:
+            os.environ.pop("AGV_TWIN_SCENE", None)
+        else:
+            os.environ["AGV_TWIN_SCENE"] = before
 
 
 @pytest.fixture

@@ -13,7 +13,8 @@ from server import cli
 from server.app import create_app
 from server.events import EventLog
 from server.hub import ChannelClosedError, Hub
-from server.settings import ConfigFileError, ServerSettings, load_twin_config
+from server.settings import ServerSettings, load_scenario_for
+from twin.scenario import ConfigFileError
 from server.version import VERSION
 
 # ---------------------------------------------------------------------------------- the hub
@@ -105,28 +106,21 @@ def test_settings_are_checked() -> None:
         ServerSettings(speed=0.0)
 
 
-def test_twin_config_from_json_and_yaml(tmp_path: Path) -> None:
-    as_json = tmp_path / "twin.json"
-    as_json.write_text(json.dumps({"path": {"preset": "curve"}, "nails": {"spacing_m": 2.0}}))
-    assert load_twin_config(as_json).path.preset == "curve"
-    as_yaml = tmp_path / "twin.yaml"
-    as_yaml.write_text("mode:\n  heading_filter: false\ngyro:\n  turn_on_bias_sigma_dps: 0.02\n")
-    config = load_twin_config(as_yaml)
-    assert config.mode.heading_filter is False and config.gyro.turn_on_bias_sigma_dps == 0.02
-    assert load_twin_config(None).path.preset == "trapezoid"
+def test_the_scenario_file_gives_config_and_seed(tmp_path: Path) -> None:
+    scenario = tmp_path / "scenario.yaml"
+    scenario.write_text("seed: 9\npath:\n  preset: curve\n")
+    config, seed = load_scenario_for(ServerSettings(config_file=scenario))
+    assert config.path.preset == "curve" and seed == 9
+    # A seed given as a setting (flag or environment) wins over the file's.
+    assert load_scenario_for(ServerSettings(config_file=scenario, seed=4))[1] == 4
+    assert load_scenario_for(ServerSettings())[1] == 0
 
 
 def test_a_bad_twin_config_stops_the_start(tmp_path: Path) -> None:
     bad = tmp_path / "bad.yaml"
     bad.write_text("path:\n  preset: circle\n")
-    with pytest.raises(ConfigFileError, match="not a valid TwinConfig"):
-        load_twin_config(bad)
-    with pytest.raises(ConfigFileError, match="cannot read"):
-        load_twin_config(tmp_path / "missing.json")
-    broken = tmp_path / "broken.json"
-    broken.write_text("{")
-    with pytest.raises(ConfigFileError, match="neither valid JSON nor YAML"):
-        load_twin_config(broken)
+    with pytest.raises(ConfigFileError, match="path.preset"):
+        load_scenario_for(ServerSettings(config_file=bad))
     with pytest.raises(ConfigFileError):
         create_app(ServerSettings(config_file=bad))
 
@@ -169,7 +163,7 @@ def test_serve_refuses_bad_settings(capsys: pytest.CaptureFixture[str], tmp_path
     bad = tmp_path / "bad.json"
     bad.write_text('{"rates": {"base_dt_s": -1}}')
     assert cli.main(["serve", "--config", str(bad)]) == 2
-    assert "not a valid TwinConfig" in capsys.readouterr().err
+    assert "rates.base_dt_s" in capsys.readouterr().err
 
 
 def test_experiment_delegates_everything_after_it(monkeypatch: pytest.MonkeyPatch) -> None:

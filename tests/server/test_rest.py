@@ -401,3 +401,44 @@ def test_unknown_route_and_method(shared: TestClient) -> None:
     assert shared.get("/api/nothing").status_code == 404
     answer = shared.post("/api/path")
     assert answer.status_code == 405 and answer.json()["errors"]
+
+
+def test_a_scenario_restarts_the_run_with_its_config_seed_and_nails(client: TestClient) -> None:
+    run = client.get("/api/sim").json()["run"]
+    body = {
+        "seed": 11,
+        "path": {"waypoints": [[0, 0], [3, 0], [3, 2]], "closed": False},
+        "mode": {"heading_filter": True, "fuzzy_pid": False, "nail_correction": True},
+        "gyro": {"drift": {"bias_dps": 0.1}},
+        "nail_map_csv": "id,x_m,y_m\na,0.5,0\nb,1.5,0\nc,3,1\n",
+    }
+    response = client.put("/api/scenario", json=body)
+    assert response.status_code == 200, response.text
+    sim = response.json()
+    assert sim["seed"] == 11 and sim["run"] > run
+    path = client.get("/api/path").json()
+    assert path["nails"] == [[0.5, 0.0], [1.5, 0.0], [3.0, 1.0]] and not path["closed"]
+    assert client.get("/api/mode").json()["name"] == "custom"
+    assert client.get("/api/faults").json()["gyro_drift"]["bias_dps"] == 0.1
+
+
+@pytest.mark.parametrize(
+    ("body", "field"),
+    [
+        ({"gyro": {"turn_on_bias_sigma_dps": -1}}, "gyro.turn_on_bias_sigma_dps"),
+        ({"gyro": {"no_such_field": 1}}, "gyro.no_such_field"),
+        ({"seed": -1}, "seed"),
+        ({"nail_map_csv": "x_m,y_m\n1,2\n1,2\n"}, "nail_map_csv"),
+        ({"nail_map_csv": "x_m,y_m\n1500,2\n"}, "nail_map_csv"),
+        ({"path": {"preset": "circle"}}, "path.preset"),
+    ],
+)
+def test_a_bad_scenario_names_the_field_and_changes_nothing(
+    shared: TestClient, body: dict[str, Any], field: str
+) -> None:
+    before = observable(shared)
+    response = shared.put("/api/scenario", json=body)
+    assert response.status_code == 422, response.text
+    fields = [e["field"] for e in response.json()["errors"]]
+    assert any(f.startswith(field) for f in fields), fields
+    assert observable(shared) == before

@@ -34,7 +34,9 @@ FloatArray = npt.NDArray[np.float64]
 TIME_LIMIT_FACTOR = 6.0
 TIME_LIMIT_MARGIN_S = 120.0
 
-NAIL_EVENT_KINDS = ("read", "clipped", "unmatched", "missed")
+NAIL_EVENT_KINDS = ("read", "ambiguous", "clipped", "unmatched", "missed")
+#: The kinds of nail event whose reading corrected the estimate.
+USED_KINDS = ("read", "ambiguous")
 
 
 @dataclass(frozen=True, slots=True)
@@ -103,7 +105,7 @@ def drive(config: TwinConfig, seed: int, trace: bool = False) -> RunResult:
         steps += chunk
         for event in snap.nail_events:
             counts[event.kind] = counts.get(event.kind, 0) + 1
-            if event.kind == "read":
+            if event.kind in USED_KINDS:
                 reads.append((event.nail_x_m, event.nail_y_m))
         if snap.finished:
             # The twin stops sampling its metrics once an open path is finished: so do we.
@@ -154,6 +156,8 @@ def drive(config: TwinConfig, seed: int, trace: bool = False) -> RunResult:
     }
     for kind in NAIL_EVENT_KINDS:
         figures[f"nails_{kind}"] = counts[kind]
+    # "Read" counts every reading that was used, near the bar's reach or not.
+    figures["nails_read"] = counts["read"] + counts["ambiguous"]
 
     run_trace = None
     if trace:
