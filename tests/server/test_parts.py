@@ -1,7 +1,6 @@
 """The service's parts on their own: client buffers, the event log, settings, the command line."""
 
 import asyncio
-import json
 import sys
 import types
 from pathlib import Path
@@ -14,8 +13,8 @@ from server.app import create_app
 from server.events import EventLog
 from server.hub import ChannelClosedError, Hub
 from server.settings import ServerSettings, load_scenario_for
-from twin.scenario import ConfigFileError
 from server.version import VERSION
+from twin.scenario import ConfigFileError
 
 # ---------------------------------------------------------------------------------- the hub
 
