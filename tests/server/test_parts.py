@@ -118,7 +118,7 @@ def test_the_scenario_file_gives_config_and_seed(tmp_path: Path) -> None:
 def test_a_bad_twin_config_stops_the_start(tmp_path: Path) -> None:
     bad = tmp_path / "bad.yaml"
     bad.write_text("path:\n  preset: circle\n")
-    with pytest.raises(ConfigFileError, match="path.preset"):
+    with pytest.raises(ConfigFileError, match=r"path\.preset"):
         load_scenario_for(ServerSettings(config_file=bad))
     with pytest.raises(ConfigFileError):
         create_app(ServerSettings(config_file=bad))
