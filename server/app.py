@@ -11,21 +11,23 @@ import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
-from fastapi import FastAPI, Request
+from fastapi import Depends, FastAPI, Request
 from fastapi.exceptions import RequestValidationError
+from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from server.auth import require_token
 from server.deps import Runtime
 from server.errors import ApiError, ErrorBody, FieldError, from_pydantic, summarize
 from server.events import EventLog
 from server.hub import Hub
 from server.limits import BodySizeLimitMiddleware
 from server.loop import SimLoop, TwinFactory
-from server.routes import ROUTERS
+from server.routes import ROUTERS, ws
 from server.scene_bridge import SceneBridge
-from server.settings import ServerSettings, load_scenario_for
+from server.settings import ServerSettings, check_exposure, load_scenario_for
 from server.version import VERSION
 from twin import TwinConfig
 
@@ -47,7 +49,10 @@ def _error_response(status: int, body: ErrorBody) -> JSONResponse:
 def install_error_handlers(app: FastAPI) -> None:
     @app.exception_handler(ApiError)
     async def api_error(_request: Request, exc: ApiError) -> JSONResponse:
-        return _error_response(exc.status, exc.body())
+        response = _error_response(exc.status, exc.body())
+        if exc.status == 401:
+            response.headers["WWW-Authenticate"] = 'Bearer realm="agv-twin"'
+        return response
 
     @app.exception_handler(RequestValidationError)
     async def validation_error(_request: Request, exc: RequestValidationError) -> JSONResponse:
@@ -74,8 +79,12 @@ def create_app(
     twin_factory: TwinFactory | None = None,
 ) -> FastAPI:
     """The service. ``twin_config`` overrides the settings' configuration file;
-    ``twin_factory`` builds the twins (tests use it to plant a failing one)."""
+    ``twin_factory`` builds the twins (tests use it to plant a failing one).
+
+    Raises :class:`server.settings.InsecureBindError` for a non-loopback host without a token.
+    """
     settings = settings or ServerSettings()
+    check_exposure(settings)
     # Read the configuration now, so that a bad file stops the start-up with its reason.
     config, seed = load_scenario_for(settings)
     if twin_config is not None:
@@ -113,10 +122,21 @@ def create_app(
         description=DESCRIPTION,
         lifespan=lifespan,
     )
+    # Read by server.auth on every request; the settings object itself is not on app.state.
+    app.state.token = settings.token_value
     app.add_middleware(BodySizeLimitMiddleware, max_bytes=settings.max_body_bytes)
+    if settings.cors_origins:
+        app.add_middleware(
+            CORSMiddleware,
+            allow_origins=list(settings.cors_origins),
+            allow_methods=["GET", "PUT", "POST", "DELETE"],
+            allow_headers=["Authorization", "Content-Type"],
+        )
     install_error_handlers(app)
     for router in ROUTERS:
-        app.include_router(router)
+        # The WebSocket checks its token itself (at connect or per command).
+        guard = [] if router is ws.router else [Depends(require_token)]
+        app.include_router(router, dependencies=guard)
     # Mounted last: the dashboard only gets what no route took.
     if (settings.static_dir / "index.html").is_file():
         app.mount("/", StaticFiles(directory=settings.static_dir, html=True), name="static")

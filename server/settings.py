@@ -6,11 +6,13 @@ parameters are not settings: they live in a :class:`twin.TwinConfig`, loaded fro
 ``config_file`` (JSON or YAML) when one is given.
 """
 
+import ipaddress
+import json
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import Field, model_validator
-from pydantic_settings import BaseSettings, SettingsConfigDict
+from pydantic import Field, SecretStr, field_validator, model_validator
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 from twin import TwinConfig
 from twin.scenario import load_scenario
@@ -130,6 +132,65 @@ class ServerSettings(BaseSettings):
         DEFAULT_STATIC_DIR, description="Dashboard folder served at / when it has an index.html."
     )
 
+    token: SecretStr | None = Field(
+        None,
+        min_length=8,
+        max_length=512,
+        description=(
+            "Steering token: when set, every REST call that changes something and every "
+            "WebSocket command must carry it (Authorization: Bearer …); reading stays open. "
+            "Required to listen on anything but loopback. Never logged."
+        ),
+    )
+    cors_origins: Annotated[tuple[str, ...], NoDecode] = Field(
+        (),
+        description=(
+            "Browser origins allowed to call the API across origins (comma-separated, or a "
+            "JSON list); none by default."
+        ),
+    )
+    ws_command_rate_hz: float = Field(
+        20.0, gt=0.0, le=10_000.0, description="Sustained WebSocket commands per second per client."
+    )
+    ws_command_burst: int = Field(
+        40, ge=1, le=100_000, description="WebSocket commands a client may send in one burst."
+    )
+    ws_flood_strikes: int = Field(
+        200,
+        ge=1,
+        le=1_000_000,
+        description=(
+            "Throttled WebSocket frames in a row ('429 slow down') after which the client is "
+            "disconnected (close code 1008)."
+        ),
+    )
+    shutdown_timeout_s: float = Field(
+        1.0,
+        ge=0.0,
+        le=60.0,
+        description="Longest wait for open connections to finish when the service stops.",
+    )
+
+    @field_validator("cors_origins", mode="before")
+    @classmethod
+    def _split_origins(cls, value: Any) -> Any:
+        if isinstance(value, str):
+            text = value.strip()
+            if text.startswith("["):
+                return tuple(json.loads(text))
+            return tuple(o.strip() for o in text.split(",") if o.strip())
+        return value
+
+    @property
+    def token_value(self) -> str | None:
+        """The token as text (None when steering is open)."""
+        return self.token.get_secret_value() if self.token is not None else None
+
+    @property
+    def loopback(self) -> bool:
+        """Whether the service listens on loopback only."""
+        return is_loopback(self.host)
+
     @model_validator(mode="after")
     def _stream_within_ticks(self) -> "ServerSettings":
         if self.stream_rate_hz > self.tick_rate_hz:
@@ -138,6 +199,31 @@ class ServerSettings(BaseSettings):
                 f"({self.tick_rate_hz:g}): frames are published on ticks"
             )
         return self
+
+
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` names a loopback interface only (``0.0.0.0``, ``::`` and names
+    other than ``localhost`` do not)."""
+    if host.strip().lower() in ("localhost", "localhost."):
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False
+
+
+class InsecureBindError(ValueError):
+    """Listening beyond loopback with no token: anyone on the network could steer."""
+
+
+def check_exposure(settings: ServerSettings) -> None:
+    """Refuse to listen beyond loopback without a steering token."""
+    if settings.token is None and not settings.loopback:
+        raise InsecureBindError(
+            f"refusing to listen on {settings.host!r} without a token: anyone who can reach "
+            "that address could steer the twin. Set AGV_TWIN_TOKEN (at least 8 characters; "
+            "clients then send 'Authorization: Bearer <token>') or listen on 127.0.0.1."
+        )
 
 
 def load_scenario_for(settings: ServerSettings) -> tuple[TwinConfig, int]:

@@ -6,6 +6,7 @@ from server.errors import ErrorBody
 
 #: The error answers a command endpoint can give, for the OpenAPI document.
 COMMAND_ERRORS: dict[int | str, dict[str, Any]] = {
+    401: {"model": ErrorBody, "description": "A token is configured and was not sent, or wrong."},
     409: {"model": ErrorBody, "description": "Not possible in the current state."},
     413: {"model": ErrorBody, "description": "The body is larger than the limit."},
     422: {"model": ErrorBody, "description": "Invalid input: the field and the reason."},

@@ -1,0 +1,124 @@
+"""The container path, checked without a Docker engine: ``docker-compose config`` validates the
+compose file, and the compose file, the Dockerfile and the service's settings agree.
+
+No engine runs on the development and CI machines, so the image is not built here and the
+container is not started; what is covered is that the files are valid and consistent.
+"""
+
+import os
+import re
+import shutil
+import subprocess
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from server.settings import ServerSettings
+
+ROOT = Path(__file__).resolve().parents[2]
+PREFIX = "AGV_TWIN_"
+
+
+@pytest.fixture(scope="module")
+def compose() -> dict[str, Any]:
+    """The compose file as ``docker-compose config`` resolves it."""
+    tool = shutil.which("docker-compose")
+    if tool is None:
+        pytest.skip("no docker-compose (scripts/test installs Debian's docker-compose)")
+    env = {**os.environ, "AGV_TWIN_TOKEN": "test-token"}
+    done = subprocess.run(
+        [tool, "-f", str(ROOT / "docker-compose.yml"), "config"],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr
+    resolved: dict[str, Any] = yaml.safe_load(done.stdout)
+    return resolved
+
+
+@pytest.fixture(scope="module")
+def dockerfile() -> str:
+    return (ROOT / "Dockerfile").read_text()
+
+
+def service(compose: dict[str, Any]) -> dict[str, Any]:
+    services = compose["services"]
+    assert list(services) == ["agv-twin"]
+    entry: dict[str, Any] = services["agv-twin"]
+    return entry
+
+
+def port_mapping(port: Any) -> tuple[str, int, int]:
+    """(host address, published, target) of a port entry, long or short syntax."""
+    if isinstance(port, dict):
+        return port.get("host_ip", ""), int(port["published"]), int(port["target"])
+    host, published, target = str(port).split("/")[0].rsplit(":", 2)
+    return host, int(published), int(target)
+
+
+def test_compose_refuses_to_start_without_a_token() -> None:
+    tool = shutil.which("docker-compose")
+    if tool is None:
+        pytest.skip("no docker-compose")
+    env = {k: v for k, v in os.environ.items() if k != "AGV_TWIN_TOKEN"}
+    done = subprocess.run(
+        [tool, "-f", str(ROOT / "docker-compose.yml"), "config"],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert done.returncode != 0 and "AGV_TWIN_TOKEN" in done.stderr
+
+
+def test_environment_names_real_settings(compose: dict[str, Any]) -> None:
+    environment = service(compose)["environment"]
+    fields = set(ServerSettings.model_fields)
+    for name, value in environment.items():
+        assert name.startswith(PREFIX), name
+        assert name.removeprefix(PREFIX).lower() in fields, f"{name} is not a setting"
+    settings = ServerSettings(**{k.removeprefix(PREFIX).lower(): v for k, v in environment.items()})
+    assert settings.host == "0.0.0.0"
+
+
+def test_ports_agree_with_settings_and_dockerfile(compose: dict[str, Any], dockerfile: str) -> None:
+    environment = service(compose)["environment"]
+    api, viser = int(environment["AGV_TWIN_API_PORT"]), int(environment["AGV_TWIN_VISER_PORT"])
+    defaults = ServerSettings.model_fields
+    assert (api, viser) == (defaults["api_port"].default, defaults["viser_port"].default)
+    published = {port_mapping(p) for p in service(compose)["ports"]}
+    # Published on the host's loopback only: opening them wider is the user's choice.
+    assert published == {("127.0.0.1", api, api), ("127.0.0.1", viser, viser)}
+    exposed = re.search(r"^EXPOSE (.+)$", dockerfile, re.MULTILINE)
+    assert exposed is not None and set(exposed.group(1).split()) == {str(api), str(viser)}
+    assert f"AGV_TWIN_API_PORT={api}" in dockerfile and f"AGV_TWIN_VISER_PORT={viser}" in dockerfile
+
+
+def test_command_is_the_console_script(compose: dict[str, Any], dockerfile: str) -> None:
+    pyproject = (ROOT / "pyproject.toml").read_text()
+    assert 'agv-twin = "server.cli:main"' in pyproject
+    assert service(compose)["command"] == ["agv-twin", "serve"]
+    assert 'CMD ["agv-twin", "serve"]' in dockerfile
+
+
+def test_health_checks_ask_healthz_on_the_api_port(
+    compose: dict[str, Any], dockerfile: str
+) -> None:
+    api = service(compose)["environment"]["AGV_TWIN_API_PORT"]
+    check = " ".join(service(compose)["healthcheck"]["test"])
+    assert f"127.0.0.1:{api}/healthz" in check
+    assert f"127.0.0.1:{api}/healthz" in dockerfile
+
+
+def test_the_image_gets_every_package_the_service_needs(dockerfile: str) -> None:
+    for folder in ("twin", "server", "static"):
+        assert re.search(rf"^COPY {folder} \./{folder}$", dockerfile, re.MULTILINE), folder
+    assert "RUN pip install ." in dockerfile
