@@ -90,12 +90,16 @@ def settings_from_args(args: argparse.Namespace) -> Any:
 def _serve(args: argparse.Namespace) -> int:
     # The service's imports are heavy; `agv-twin experiment` and `--version` do without them.
     from server.serve import addresses, serve
-    from server.settings import load_scenario_for
+    from server.settings import InsecureBindError, check_exposure, load_scenario_for
     from twin.scenario import ConfigFileError
 
     try:
         settings = settings_from_args(args)
+        check_exposure(settings)
         load_scenario_for(settings)
+    except InsecureBindError as exc:
+        print(f"agv-twin serve: {exc}", file=sys.stderr)
+        return 2
     except ValidationError as exc:
         print(f"agv-twin serve: invalid settings:\n{exc}", file=sys.stderr)
         return 2
@@ -104,6 +108,10 @@ def _serve(args: argparse.Namespace) -> int:
         return 2
     for name, url in addresses(settings).items():
         print(f"{name:>10}: {url}")
+    print(
+        f"{'steering':>10}: "
+        + ("token required (AGV_TWIN_TOKEN)" if settings.token else "open (loopback only)")
+    )
     sys.stdout.flush()
     serve(settings)
     return 0

@@ -95,6 +95,8 @@ class Hub:
         self._next_id = 1
         self._order = 0
         self.published = 0
+        #: WebSocket connections whose handler is still running (closing ones included).
+        self.sockets = 0
         # Counters of channels already gone, so the totals do not fall when clients leave.
         self._gone_sent = 0
         self._gone_dropped = 0

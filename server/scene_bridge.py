@@ -19,6 +19,16 @@ from server.settings import ServerSettings
 log = logging.getLogger(__name__)
 
 
+def scene_read_only(settings: ServerSettings) -> bool:
+    """Whether the scene's controls are read-only.
+
+    viser has no way to ask its clients for a token, so once a token is configured its GUI may
+    steer only when the viser server listens on loopback (whoever reaches it is on this
+    machine already); bound beyond loopback, it only shows the twin.
+    """
+    return settings.token is not None and not settings.loopback
+
+
 class SceneBridge:
     """Owns the viser scene of one app."""
 
@@ -30,6 +40,7 @@ class SceneBridge:
             settings.viser_port,
             self._on_command,
             rate_hz=settings.viser_rate_hz,
+            read_only=scene_read_only(settings),
         )
 
     def start(self) -> None:

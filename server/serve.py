@@ -4,12 +4,22 @@ The listening socket is made here rather than by uvicorn so that its send buffer
 Linux hands the listener's buffer sizes to every connection it accepts.
 """
 
+import asyncio
+import logging
 import socket
+import time
 
 import uvicorn
+from fastapi import FastAPI
 
 from server.app import create_app
 from server.settings import ServerSettings
+
+log = logging.getLogger(__name__)
+
+#: Longest wait, at shutdown, for the WebSocket clients to answer the service's close frame
+#: (1001, going away) before uvicorn closes what is left.
+CLOSE_CLIENTS_S = 0.5
 
 #: The WebSocket protocol layer closes a connection on a frame this many times the command
 #: limit; frames between the two limits get an error frame and the connection stays open.
@@ -24,8 +34,26 @@ def uvicorn_config(settings: ServerSettings) -> uvicorn.Config:
         log_level=settings.log_level,
         ws_max_size=settings.ws_max_message_bytes * PROTOCOL_SIZE_FACTOR,
         # A shutdown should not wait on clients that stopped reading.
-        timeout_graceful_shutdown=5,
+        timeout_graceful_shutdown=settings.shutdown_timeout_s,
     )
+
+
+class TwinServer(uvicorn.Server):
+    """uvicorn, with the WebSocket clients told first that the service goes away (close code
+    1001): uvicorn itself would close them with 1012 (service restart) before the app's
+    lifespan ends."""
+
+    async def shutdown(self, sockets: list[socket.socket] | None = None) -> None:
+        app = self.config.app
+        runtime = getattr(app.state, "runtime", None) if isinstance(app, FastAPI) else None
+        if runtime is not None:
+            runtime.hub.close_all()
+            deadline = time.monotonic() + CLOSE_CLIENTS_S
+            while runtime.hub.sockets and time.monotonic() < deadline:
+                await asyncio.sleep(0.01)
+            if runtime.hub.sockets:
+                log.info("%d client(s) did not answer the close in time", runtime.hub.sockets)
+        await super().shutdown(sockets)
 
 
 def listening_socket(settings: ServerSettings) -> socket.socket:
@@ -63,6 +91,6 @@ def serve(settings: ServerSettings) -> None:
     config = uvicorn_config(settings)
     sock = listening_socket(settings)
     try:
-        uvicorn.Server(config).run(sockets=[sock])
+        TwinServer(config).run(sockets=[sock])
     finally:
         sock.close()

@@ -160,8 +160,8 @@ class ServerSettings(BaseSettings):
         ge=1,
         le=1_000_000,
         description=(
-            "Throttled WebSocket frames in a row ('429 slow down') after which the client is "
-            "disconnected (close code 1008)."
+            "Throttled WebSocket frames ('429 slow down'), counted until the client slows down "
+            "enough for its bucket to fill again, after which it is disconnected (close 1008)."
         ),
     )
     shutdown_timeout_s: float = Field(

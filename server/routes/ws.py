@@ -5,6 +5,12 @@ loop publishes (through its own bounded buffer, see :mod:`server.hub`). Each tex
 is one command, answered by an ``ack`` or an ``error`` frame with the command's id. A frame that
 cannot be a command (binary, too large, not JSON, not an object, wrong shape, unknown name,
 invalid arguments) gets an ``error`` frame; the connection stays open and nothing changes.
+
+With a steering token configured (:mod:`server.auth`), a connection that presented it at connect
+may command; one that did not must put it in each command's ``token`` field, or the command gets
+an error frame with code 401. A wrong token at connect refuses the connection (close 1008). A
+client that sends faster than its token bucket allows gets ``429`` error frames and, if it keeps
+on, is disconnected with close code 1008 (policy violation).
 """
 
 import asyncio
@@ -20,6 +26,14 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from starlette.websockets import WebSocketState
 
 from server import commands
+from server.auth import (
+    PROTOCOL_PREFIX,
+    SUBPROTOCOL,
+    TokenBucket,
+    bearer,
+    token_matches,
+    unauthorized,
+)
 from server.deps import Runtime
 from server.errors import ApiError, FieldError, from_pydantic
 from server.frames import dumps
@@ -33,6 +47,8 @@ router = APIRouter(tags=["websocket"])
 
 #: Close code sent to clients when the service shuts down ("going away").
 GOING_AWAY = 1001
+#: Close code for a client that broke the rules (a wrong token, a command flood).
+POLICY_VIOLATION = 1008
 #: Longest wait for a close frame to go out.
 CLOSE_TIMEOUT_S = 1.0
 
@@ -46,6 +62,7 @@ class _Envelope(BaseModel):
     id: Any = None  # checked by _usable_id, for a plainer message than a union's
     name: str = Field(max_length=64)
     args: dict[str, Any] | None = None
+    token: str | None = Field(None, max_length=512)
 
 
 def error_frame(command_id: Any, exc: ApiError) -> dict[str, Any]:
@@ -67,8 +84,11 @@ def _usable_id(value: Any) -> bool:
     return isinstance(value, int) and not isinstance(value, bool) and -(2**63) <= value < 2**63
 
 
-async def answer(runtime: Runtime, message: Mapping[str, Any]) -> dict[str, Any]:
-    """The ack or error frame for one received WebSocket message."""
+async def answer(
+    runtime: Runtime, message: Mapping[str, Any], authorized: bool = True
+) -> dict[str, Any]:
+    """The ack or error frame for one received WebSocket message (``authorized``: whether the
+    connection presented the token at connect, or none is needed)."""
     text = message.get("text")
     if text is None:
         return error_frame(
@@ -123,6 +143,15 @@ async def answer(runtime: Runtime, message: Mapping[str, Any]) -> dict[str, Any]
                 ],
             ),
         )
+    if not authorized and not token_matches(runtime.settings.token_value, envelope.token):
+        reason = "none was sent" if envelope.token is None else "the token sent is not the right one"
+        exc = unauthorized(reason)
+        exc.detail = (
+            "steering needs the token: present it at connect (Authorization: Bearer, "
+            f"?token=, or a 'bearer.<token>' subprotocol) or in the command's 'token' field ({reason})"
+        )
+        exc.errors[0].reason = exc.detail
+        return error_frame(command_id, exc)
     try:
         command = commands.parse(envelope.name, envelope.args)
         result = await runtime.loop.submit(command)
@@ -162,10 +191,56 @@ async def _pump(websocket: WebSocket, channel: ClientChannel) -> None:
         log.debug("client %d: send failed: %r", channel.client_id, exc)
 
 
+def _connect_token(websocket: WebSocket) -> tuple[str | None, list[str]]:
+    """The token a client presented at connect (if any) and the subprotocols it offered."""
+    offered = [
+        p.strip()
+        for p in websocket.headers.get("sec-websocket-protocol", "").split(",")
+        if p.strip()
+    ]
+    token = bearer(websocket.headers.get("authorization"))
+    if token is None:
+        token = websocket.query_params.get("token")
+    if token is None:
+        for protocol in offered:
+            if protocol.startswith(PROTOCOL_PREFIX):
+                token = protocol[len(PROTOCOL_PREFIX) :]
+    return token, offered
+
+
+def _throttled(strikes: int) -> dict[str, Any]:
+    return error_frame(
+        None,
+        ApiError(
+            429,
+            f"429 slow down: too many commands; this frame was ignored ({strikes} in a row)",
+            kind="rate_limited",
+        ),
+    )
+
+
 @router.websocket("/ws/telemetry")
 async def telemetry(websocket: WebSocket) -> None:
     runtime: Runtime = websocket.app.state.runtime
-    await websocket.accept()
+    settings = runtime.settings
+    given, offered = _connect_token(websocket)
+    expected = settings.token_value
+    if given is not None and not token_matches(expected, given):
+        # Refused before the handshake completes: the client sees a 403.
+        await websocket.close(POLICY_VIOLATION)
+        return
+    authorized = expected is None or given is not None
+    await websocket.accept(subprotocol=SUBPROTOCOL if SUBPROTOCOL in offered else None)
+    hub = runtime.hub
+    hub.sockets += 1
+    try:
+        await _session(websocket, runtime, authorized)
+    finally:
+        hub.sockets -= 1
+
+
+async def _session(websocket: WebSocket, runtime: Runtime, authorized: bool) -> None:
+    settings = runtime.settings
     hub = runtime.hub
     loop = runtime.loop
     channel = hub.connect()
@@ -184,12 +259,25 @@ async def telemetry(websocket: WebSocket) -> None:
         ),
     )
     pump = asyncio.create_task(_pump(websocket, channel))
+    bucket = TokenBucket(settings.ws_command_rate_hz, settings.ws_command_burst, time.monotonic())
+    strikes = 0
+    close_code = 1000
     try:
         while not pump.done():
             message = await websocket.receive()
             if message["type"] == "websocket.disconnect":
                 break
-            reply = await answer(runtime, message)
+            if not bucket.take(time.monotonic()):
+                strikes += 1
+                if strikes >= settings.ws_flood_strikes:
+                    log.warning("client %d: command flood, disconnected", channel.client_id)
+                    close_code = POLICY_VIOLATION
+                    break
+                hub.send_to(channel, dumps(_throttled(strikes)))
+                continue
+            if bucket.tokens >= bucket.burst - 1:
+                strikes = 0  # it slowed down long enough for the bucket to fill again
+            reply = await answer(runtime, message, authorized)
             hub.send_to(channel, dumps(reply))
     except (WebSocketDisconnect, RuntimeError):
         pass  # the client is gone; receive() after a close raises RuntimeError
@@ -197,4 +285,4 @@ async def telemetry(websocket: WebSocket) -> None:
         hub.disconnect(channel)
         pump.cancel()
         await asyncio.wait({pump})
-        await _close(websocket)
+        await _close(websocket, close_code)
