@@ -21,14 +21,12 @@ ROOT = Path(__file__).resolve().parents[2]
 PREFIX = "AGV_TWIN_"
 
 
-@pytest.fixture(scope="module")
-def compose() -> dict[str, Any]:
-    """The compose file as ``docker-compose config`` resolves it."""
+def compose_config(env: dict[str, str]) -> subprocess.CompletedProcess[str]:
+    """``docker-compose config`` on the project's compose file, in ``env``."""
     tool = shutil.which("docker-compose")
     if tool is None:
         pytest.skip("no docker-compose (scripts/test installs Debian's docker-compose)")
-    env = {**os.environ, "AGV_TWIN_TOKEN": "test-token"}
-    done = subprocess.run(
+    return subprocess.run(
         [tool, "-f", str(ROOT / "docker-compose.yml"), "config"],
         cwd=ROOT,
         env=env,
@@ -37,6 +35,12 @@ def compose() -> dict[str, Any]:
         timeout=60,
         check=False,
     )
+
+
+@pytest.fixture(scope="module")
+def compose() -> dict[str, Any]:
+    """The compose file as ``docker-compose config`` resolves it."""
+    done = compose_config({**os.environ, "AGV_TWIN_TOKEN": "test-token"})
     assert done.returncode == 0, done.stderr
     resolved: dict[str, Any] = yaml.safe_load(done.stdout)
     return resolved
@@ -63,26 +67,14 @@ def port_mapping(port: Any) -> tuple[str, int, int]:
 
 
 def test_compose_refuses_to_start_without_a_token() -> None:
-    tool = shutil.which("docker-compose")
-    if tool is None:
-        pytest.skip("no docker-compose")
-    env = {k: v for k, v in os.environ.items() if k != "AGV_TWIN_TOKEN"}
-    done = subprocess.run(
-        [tool, "-f", str(ROOT / "docker-compose.yml"), "config"],
-        cwd=ROOT,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=60,
-        check=False,
-    )
+    done = compose_config({k: v for k, v in os.environ.items() if k != "AGV_TWIN_TOKEN"})
     assert done.returncode != 0 and "AGV_TWIN_TOKEN" in done.stderr
 
 
 def test_environment_names_real_settings(compose: dict[str, Any]) -> None:
     environment = service(compose)["environment"]
     fields = set(ServerSettings.model_fields)
-    for name, value in environment.items():
+    for name in environment:
         assert name.startswith(PREFIX), name
         assert name.removeprefix(PREFIX).lower() in fields, f"{name} is not a setting"
     settings = ServerSettings(**{k.removeprefix(PREFIX).lower(): v for k, v in environment.items()})

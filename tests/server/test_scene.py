@@ -595,6 +595,32 @@ def _send(ws: Connection, message: dict[str, Any]) -> None:
     ws.send(msgspec.msgpack.encode(message))
 
 
+def _mode_dropdown(messages: list[dict[str, Any]]) -> str | None:
+    """The uuid of the panel's Mode dropdown among the messages, if it has arrived."""
+    for m in messages:
+        if m["type"] == "GuiDropdownMessage" and m["props"].get("label") == "Mode":
+            return str(m["uuid"])
+    return None
+
+
+def _choose_as_a_browser(ws: Connection, uuid: str, value: Any) -> None:
+    """What a browser does to change a control: report its camera (viser counts a client as
+    connected only then), then send the control's new value."""
+    camera = viser_messages.ViewerCameraMessage(
+        wxyz=(1.0, 0.0, 0.0, 0.0),
+        position=(0.0, -5.0, 5.0),
+        fov=1.0,
+        near=0.01,
+        far=100.0,
+        image_height=480,
+        image_width=640,
+        look_at=(0.0, 0.0, 0.0),
+        up_direction=(0.0, 0.0, 1.0),
+    )
+    _send(ws, camera.as_serializable_dict())
+    _send(ws, {"type": "GuiUpdateMessage", "uuid": uuid, "updates": {"value": value}})
+
+
 def test_a_browser_client_gets_the_scene_and_its_actions_reach_on_command(
     scene: TwinScene, clock: FakeClock, commands: Commands
 ) -> None:
@@ -614,27 +640,8 @@ def test_a_browser_client_gets_the_scene_and_its_actions_reach_on_command(
         open_timeout=5,
     ) as ws:
         messages = _receive_until(ws, complete)
-        mode_uuid = next(
-            m["uuid"]
-            for m in messages
-            if m["type"] == "GuiDropdownMessage" and m["props"]["label"] == "Mode"
-        )
-        # viser counts a client as connected once it reports its camera.
-        camera = viser_messages.ViewerCameraMessage(
-            wxyz=(1.0, 0.0, 0.0, 0.0),
-            position=(0.0, -5.0, 5.0),
-            fov=1.0,
-            near=0.01,
-            far=100.0,
-            image_height=480,
-            image_width=640,
-            look_at=(0.0, 0.0, 0.0),
-            up_direction=(0.0, 0.0, 1.0),
-        )
-        _send(ws, camera.as_serializable_dict())
-        _send(
-            ws,
-            {"type": "GuiUpdateMessage", "uuid": mode_uuid, "updates": {"value": "conventional"}},
-        )
+        mode_uuid = _mode_dropdown(messages)
+        assert mode_uuid is not None
+        _choose_as_a_browser(ws, mode_uuid, "conventional")
         commands.wait_for(("set_mode", {"mode": "conventional"}))
         assert scene.client_count == 1

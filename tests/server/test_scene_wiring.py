@@ -4,12 +4,11 @@ and follows path changes made over REST, and its GUI steers through the command 
 from typing import Any
 
 import viser
-import viser._messages as viser_messages
 from websockets.sync.client import connect
 from websockets.typing import Subprotocol
 
 from tests.server.conftest import LiveServer, wait_for
-from tests.server.test_scene import _receive_until, _send
+from tests.server.test_scene import _choose_as_a_browser, _mode_dropdown, _receive_until
 
 
 def scene_socket(live: LiveServer) -> Any:
@@ -43,31 +42,8 @@ def test_the_scene_follows_the_service(live: LiveServer) -> None:
 
 def test_the_scene_gui_steers_through_the_queue(live: LiveServer) -> None:
     with scene_socket(live) as ws:
-        messages = _receive_until(
-            ws,
-            lambda m: any(
-                x["type"] == "GuiDropdownMessage" and x["props"].get("label") == "Mode" for x in m
-            ),
-        )
-        mode_uuid = next(
-            m["uuid"]
-            for m in messages
-            if m["type"] == "GuiDropdownMessage" and m["props"]["label"] == "Mode"
-        )
-        camera = viser_messages.ViewerCameraMessage(
-            wxyz=(1.0, 0.0, 0.0, 0.0),
-            position=(0.0, -5.0, 5.0),
-            fov=1.0,
-            near=0.01,
-            far=100.0,
-            image_height=480,
-            image_width=640,
-            look_at=(0.0, 0.0, 0.0),
-            up_direction=(0.0, 0.0, 1.0),
-        )
-        _send(ws, camera.as_serializable_dict())
-        _send(
-            ws,
-            {"type": "GuiUpdateMessage", "uuid": mode_uuid, "updates": {"value": "conventional"}},
-        )
+        messages = _receive_until(ws, lambda m: _mode_dropdown(m) is not None)
+        mode_uuid = _mode_dropdown(messages)
+        assert mode_uuid is not None
+        _choose_as_a_browser(ws, mode_uuid, "conventional")
         wait_for(lambda: live.get("/api/mode")["name"] == "conventional", what="conventional")
