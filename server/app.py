@@ -8,8 +8,10 @@ build as many apps as it likes. Errors of every kind get the one shape of
 
 import asyncio
 import logging
+import re
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
+from typing import Any
 
 from fastapi import Depends, FastAPI, Request
 from fastapi.exceptions import RequestValidationError
@@ -17,8 +19,10 @@ from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.routing import Match, Mount
+from starlette.types import Scope
 
-from server.auth import require_token
+from server.auth import document_security, require_token
 from server.deps import Runtime
 from server.errors import ApiError, ErrorBody, FieldError, from_pydantic, summarize
 from server.events import EventLog
@@ -63,13 +67,60 @@ def install_error_handlers(app: FastAPI) -> None:
         return _error_response(422, ErrorBody(detail=summarize(errors), errors=errors))
 
     @app.exception_handler(StarletteHTTPException)
-    async def http_error(_request: Request, exc: StarletteHTTPException) -> JSONResponse:
+    async def http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
         detail = str(exc.detail)
+        if exc.status_code == 400 and detail == BODY_PARSE_ERROR:
+            # FastAPI's answer to a JSON body that is not UTF-8: the same refusal as any other
+            # body that is not JSON.
+            reason = "the body is not valid JSON (not UTF-8 text)"
+            error = FieldError(field="body", reason=reason, type="json_invalid")
+            return _error_response(422, ErrorBody(detail=f"body: {reason}", errors=[error]))
         error = FieldError(field="", reason=detail, type=f"http_{exc.status_code}")
         response = _error_response(exc.status_code, ErrorBody(detail=detail, errors=[error]))
         if exc.headers:
             response.headers.update(exc.headers)
+        if exc.status_code == 405:
+            # Starlette names only the first route that has this path; there is one per method.
+            response.headers["Allow"] = ", ".join(allowed_methods(request))
         return response
+
+
+#: FastAPI's detail when it cannot decode a request body.
+BODY_PARSE_ERROR = "There was an error parsing the body"
+
+
+def allowed_methods(request: Request) -> list[str]:
+    """Every method the OpenAPI document lists for the request's path (HEAD with GET)."""
+    path = request.scope.get("path", "")
+    methods: set[str] = set()
+    for template, operations in request.app.openapi().get("paths", {}).items():
+        pattern = re.sub(r"\\\{[^/]+?\\\}", "[^/]+", re.escape(template))
+        if re.fullmatch(pattern, path):
+            methods |= {m.upper() for m in operations}
+    if "GET" in methods:
+        methods.add("HEAD")
+    return sorted(methods)
+
+
+#: Every route answers a refused input with the service's error body (FastAPI would document
+#: its own validation-error shape for routes without an explicit 422).
+VALIDATION_ERRORS: dict[int | str, dict[str, Any]] = {
+    422: {"model": ErrorBody, "description": "Invalid input: the field and the reason."}
+}
+
+#: Paths the dashboard mount never takes: a wrong method on an API route must get the route's
+#: 405 (with its own Allow header), an unknown API path the service's JSON 404.
+_API_PREFIXES = ("/api/", "/ws/", "/healthz", "/openapi.json", "/docs", "/redoc")
+
+
+class DashboardMount(Mount):
+    """The static dashboard at ``/``, for the paths no API route owns."""
+
+    def matches(self, scope: Scope) -> tuple[Match, Scope]:
+        path = scope.get("path", "")
+        if path == "/api" or path.startswith(_API_PREFIXES):
+            return Match.NONE, {}
+        return super().matches(scope)
 
 
 def create_app(
@@ -136,8 +187,14 @@ def create_app(
     for router in ROUTERS:
         # The WebSocket checks its token itself (at connect or per command).
         guard = [] if router is ws.router else [Depends(require_token)]
-        app.include_router(router, dependencies=guard)
+        app.include_router(router, dependencies=guard, responses=VALIDATION_ERRORS)
+    if settings.token is not None:
+        document_security(app)
     # Mounted last: the dashboard only gets what no route took.
     if (settings.static_dir / "index.html").is_file():
-        app.mount("/", StaticFiles(directory=settings.static_dir, html=True), name="static")
+        app.router.routes.append(
+            DashboardMount(
+                "/", app=StaticFiles(directory=settings.static_dir, html=True), name="static"
+            )
+        )
     return app

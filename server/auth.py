@@ -13,10 +13,10 @@ frame is not even parsed) and, after ``strikes`` of them in a row, is disconnect
 """
 
 import hmac
-from typing import Annotated
+from typing import Any
 
-from fastapi import Depends, Request
-from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from fastapi import FastAPI, Request
+from fastapi.openapi.utils import get_openapi
 
 from server.errors import ApiError
 
@@ -28,10 +28,8 @@ PROTOCOL_PREFIX = "bearer."
 #: to the protocols they offered; the token entry is never echoed back).
 SUBPROTOCOL = "agv-twin"
 
-_bearer = HTTPBearer(
-    auto_error=False,
-    description="The steering token (AGV_TWIN_TOKEN); needed only by calls that change something.",
-)
+#: The name of the security scheme in the OpenAPI document.
+SCHEME = "steeringToken"
 
 
 def token_matches(expected: str | None, given: str | None) -> bool:
@@ -56,18 +54,45 @@ def bearer(header: str | None) -> str | None:
     return value.strip() if scheme.lower() == "bearer" else None
 
 
-async def require_token(
-    request: Request,
-    credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
-) -> None:
-    """A dependency of every REST route: writes need the token, reads do not."""
+async def require_token(request: Request) -> None:
+    """A dependency of every REST route: writes need the token, reads do not. (It reads the
+    header itself rather than through FastAPI's HTTPBearer, which would mark every route, the
+    reads too, as secured in the OpenAPI document; :func:`document_security` says it right.)"""
     expected = request.app.state.token
     if expected is None or request.method in READ_METHODS:
         return
-    if credentials is None:
-        raise unauthorized("none was sent")
-    if not token_matches(expected, credentials.credentials):
+    header = request.headers.get("authorization")
+    given = bearer(header)
+    if given is None:
+        raise unauthorized("none was sent" if header is None else "not a bearer token")
+    if not token_matches(expected, given):
         raise unauthorized("the token sent is not the right one")
+
+
+def document_security(app: FastAPI) -> None:
+    """With a token configured, the OpenAPI document marks the writes (only) as needing it."""
+
+    def openapi() -> dict[str, Any]:
+        if app.openapi_schema is None:
+            document = get_openapi(
+                title=app.title,
+                version=app.version,
+                description=app.description,
+                routes=app.routes,
+            )
+            document.setdefault("components", {}).setdefault("securitySchemes", {})[SCHEME] = {
+                "type": "http",
+                "scheme": "bearer",
+                "description": "The steering token (AGV_TWIN_TOKEN).",
+            }
+            for operations in document.get("paths", {}).values():
+                for method, operation in operations.items():
+                    if method.upper() not in READ_METHODS:
+                        operation["security"] = [{SCHEME: []}]
+            app.openapi_schema = document
+        return app.openapi_schema
+
+    app.openapi = openapi  # type: ignore[method-assign]
 
 
 class TokenBucket:

@@ -35,6 +35,8 @@ class ClientChannel:
         self._event_slots = event_slots
         self._wake = asyncio.Event()
         self.closed = False
+        #: The WebSocket close code once the channel is closed and drained (1001: going away).
+        self.close_code = 1001
         self.sent = 0
         self.dropped = 0
         #: Monotonic time at which the send in progress began (None when not sending).

@@ -89,6 +89,24 @@ FAULT_KINDS = ["gyro-drift"]
 State = Literal["starting", "running", "paused", "fault", "stopped"]
 
 
+class NonFiniteStateError(ArithmeticError):
+    """A twin returned a snapshot with a NaN or an infinity where a number must be."""
+
+
+def non_finite(snap: Snapshot) -> str | None:
+    """What is not finite in a snapshot's poses, headings and clock (None if all is)."""
+    values = {"t_s": snap.t_s, "true_yaw_rad": snap.true_yaw_rad}
+    values["filtered_yaw_rad"] = snap.filtered_yaw_rad
+    for name in ("true_pose", "estimate", "dead_reckoning"):
+        pose = getattr(snap, name)
+        values[f"{name}.x_m"], values[f"{name}.y_m"] = pose.x_m, pose.y_m
+        values[f"{name}.yaw_rad"] = pose.yaw_rad
+    for name, value in values.items():
+        if not math.isfinite(value):
+            return f"non-finite {name} ({value}) at t = {snap.t_s:.3f} s"
+    return None
+
+
 def default_twin_factory(config: TwinConfig, seed: int) -> Twin:
     return Twin(config, seed=seed)
 
@@ -543,6 +561,10 @@ class SimLoop:
         except Exception as exc:
             self._enter_fault(exc)
             return False
+        bad = next((b for _slot, snap in snaps if (b := non_finite(snap)) is not None), None)
+        if bad is not None:
+            self._enter_fault(NonFiniteStateError(bad))
+            return False
         elapsed = time.perf_counter() - start
         if steps >= 10:
             self._step_cost = 0.8 * self._step_cost + 0.2 * (elapsed / steps)
@@ -570,6 +592,10 @@ class SimLoop:
                 snaps = [(slot, slot.twin.snapshot()) for slot in self._slots.values()]
             except Exception as exc:
                 self._enter_fault(exc)
+                return
+            bad = next((b for _slot, snap in snaps if (b := non_finite(snap)) is not None), None)
+            if bad is not None:
+                self._enter_fault(NonFiniteStateError(bad))
                 return
             for slot, snap in snaps:
                 self._observe(slot, snap, wall)

@@ -13,7 +13,16 @@ Schema (:func:`ws_json_schema`, ``GET /api/schema/ws``).
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, StrictBool, StrictFloat, StrictInt, TypeAdapter
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    StrictBool,
+    StrictFloat,
+    StrictInt,
+    TypeAdapter,
+    WithJsonSchema,
+)
 
 from server.settings import MAX_SPEED, MIN_SPEED
 from twin.paths import MAX_COORDINATE_M, MAX_WAYPOINTS
@@ -27,6 +36,15 @@ MAX_NAILS = 10_000
 MAX_STEP_STEPS = 60_000
 
 Point = tuple[StrictFloat, StrictFloat]
+#: A point in an answer: [x, y] in metres. Documented as a plain two-number array rather than
+#: with ``prefixItems``, which some OpenAPI tooling (schemathesis' response check) misreads.
+XY = Annotated[
+    tuple[float, float],
+    WithJsonSchema(
+        {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2},
+        mode="serialization",
+    ),
+]
 LoopState = Literal["running", "paused", "fault"]
 
 
@@ -180,7 +198,7 @@ class PresetInfo(Response):
     name: str
     closed: bool
     length_m: float
-    waypoints: list[tuple[float, float]]
+    waypoints: list[XY]
 
 
 class PathInfo(Response):
@@ -189,9 +207,9 @@ class PathInfo(Response):
     preset: str | None
     closed: bool
     length_m: float
-    waypoints: list[tuple[float, float]]
+    waypoints: list[XY]
     vertex_s_m: list[float] = Field(description="Arc length of each waypoint from the start.")
-    nails: list[tuple[float, float]] = Field(description="Surveyed nail positions [x, y], m.")
+    nails: list[XY] = Field(description="Surveyed nail positions [x, y], m.")
     nail_spacing_m: float | None = Field(description="Spacing, or null for an explicit list.")
     path_rev: int = Field(description="Counts path changes since start-up.")
     run: int
@@ -428,6 +446,14 @@ class _Command(BaseModel):
 
     type: Literal["command"]
     id: CommandId = Field(None, description="Echoed in the ack or error frame.")
+    token: str | None = Field(
+        None,
+        max_length=512,
+        description=(
+            "The steering token, when one is configured and the connection did not present it "
+            "at connect; never echoed."
+        ),
+    )
 
 
 class SetPathCommand(_Command):

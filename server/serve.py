@@ -5,9 +5,13 @@ Linux hands the listener's buffer sizes to every connection it accepts.
 """
 
 import asyncio
+import contextlib
 import logging
+import re
+import signal
 import socket
 import time
+from collections.abc import Iterator
 
 import uvicorn
 from fastapi import FastAPI
@@ -34,8 +38,29 @@ def uvicorn_config(settings: ServerSettings) -> uvicorn.Config:
         log_level=settings.log_level,
         ws_max_size=settings.ws_max_message_bytes * PROTOCOL_SIZE_FACTOR,
         # A shutdown should not wait on clients that stopped reading.
-        timeout_graceful_shutdown=settings.shutdown_timeout_s,
+        timeout_graceful_shutdown=settings.shutdown_timeout_s,  # type: ignore[arg-type]
     )
+
+
+class RedactTokens(logging.Filter):
+    """Masks ``token=…`` in log lines: uvicorn logs a WebSocket's URL, query string included,
+    and a client may put the steering token there (``/ws/telemetry?token=…``)."""
+
+    PATTERN = re.compile(r"(token=)[^&\s\"']+", re.IGNORECASE)
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        message = record.getMessage()
+        if "token=" in message.lower():
+            record.msg, record.args = self.PATTERN.sub(r"\1***", message), ()
+        return True
+
+
+def redact_tokens_in_logs() -> None:
+    """Install :class:`RedactTokens` on uvicorn's loggers (after uvicorn set them up)."""
+    for name in ("uvicorn", "uvicorn.error", "uvicorn.access"):
+        logger = logging.getLogger(name)
+        if not any(isinstance(f, RedactTokens) for f in logger.filters):
+            logger.addFilter(RedactTokens())
 
 
 class TwinServer(uvicorn.Server):
@@ -44,6 +69,8 @@ class TwinServer(uvicorn.Server):
     lifespan ends."""
 
     async def shutdown(self, sockets: list[socket.socket] | None = None) -> None:
+        for server in self.servers:
+            server.close()  # no new connections meanwhile (uvicorn's own shutdown repeats it)
         app = self.config.app
         runtime = getattr(app.state, "runtime", None) if isinstance(app, FastAPI) else None
         if runtime is not None:
@@ -51,9 +78,30 @@ class TwinServer(uvicorn.Server):
             deadline = time.monotonic() + CLOSE_CLIENTS_S
             while runtime.hub.sockets and time.monotonic() < deadline:
                 await asyncio.sleep(0.01)
-            if runtime.hub.sockets:
-                log.info("%d client(s) did not answer the close in time", runtime.hub.sockets)
+        # A client that has not read for that long would hold its connection open until the
+        # graceful timeout (its close frame waits behind a full buffer): reset it instead.
+        stalled = 0
+        for connection in list(self.server_state.connections):
+            transport = getattr(connection, "transport", None)
+            if transport is not None and transport.get_write_buffer_size() > 0:
+                transport.abort()
+                stalled += 1
+        if stalled:
+            log.info("reset %d client(s) that stopped reading", stalled)
         await super().shutdown(sockets)
+
+    @contextlib.contextmanager
+    def capture_signals(self) -> Iterator[None]:
+        # uvicorn re-raises the signal that stopped it once it is done; a Ctrl-C would then
+        # end in a KeyboardInterrupt traceback. The shutdown was clean: exit normally.
+        with super().capture_signals():
+            try:
+                yield
+            finally:
+                captured = getattr(self, "_captured_signals", None)
+                if captured:
+                    log.info("stopped by %s", signal.Signals(captured[-1]).name)
+                    captured.clear()
 
 
 def listening_socket(settings: ServerSettings) -> socket.socket:
@@ -89,6 +137,7 @@ def addresses(settings: ServerSettings) -> dict[str, str]:
 def serve(settings: ServerSettings) -> None:
     """Run until interrupted."""
     config = uvicorn_config(settings)
+    redact_tokens_in_logs()
     sock = listening_socket(settings)
     try:
         TwinServer(config).run(sockets=[sock])

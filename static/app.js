@@ -13,7 +13,7 @@ const MAX_NAIL_ROWS = 12;
 
 const $ = (id) => document.getElementById(id);
 const state = {
-  mode: null, preset: null, socket: null, backoffMs: 500, lastSeq: -1, pathRev: null, headings: null,
+  mode: null, preset: null, socket: null, token: null, backoffMs: 500, lastSeq: -1, pathRev: null, headings: null,
 };
 
 // ------------------------------------------------------------------------------- errors
@@ -29,12 +29,44 @@ $("error-close").addEventListener("click", () => { $("errors").hidden = true; })
 
 class ApiError extends Error {}
 
-async function api(method, url, body) {
+// ------------------------------------------------------------------------------- token
+// Steering may need a token (AGV_TWIN_TOKEN). It is asked for on the first 401 and kept for
+// this tab's session only (sessionStorage), then sent as a bearer header.
+
+const TOKEN_KEY = "agv-twin-token";
+let tokenWaiters = [];
+
+function storedToken() {
+  try { return sessionStorage.getItem(TOKEN_KEY); } catch { return null; }
+}
+
+function askToken() {
+  $("token-box").hidden = false;
+  $("token-input").focus();
+  return new Promise((resolve) => { tokenWaiters.push(resolve); });
+}
+
+$("token-form").addEventListener("submit", (event) => {
+  event.preventDefault();
+  const token = $("token-input").value.trim();
+  if (!token) return;
+  try { sessionStorage.setItem(TOKEN_KEY, token); } catch { /* storage off: keep it in memory */ }
+  state.token = token;
+  $("token-input").value = "";
+  $("token-box").hidden = true;
+  const waiters = tokenWaiters;
+  tokenWaiters = [];
+  waiters.forEach((resolve) => resolve(token));
+});
+
+async function api(method, url, body, retried = false) {
   const options = { method, headers: {} };
   if (body !== undefined) {
     options.headers["Content-Type"] = "application/json";
     options.body = JSON.stringify(body);
   }
+  const token = state.token || storedToken();
+  if (token) options.headers.Authorization = `Bearer ${token}`;
   let response;
   try {
     response = await fetch(url, options);
@@ -43,6 +75,14 @@ async function api(method, url, body) {
   }
   let data = null;
   try { data = await response.json(); } catch { /* an empty or non-JSON body */ }
+  if (response.status === 401 && !retried) {
+    // A missing or wrong token: forget it, ask for one, and try once more with it.
+    try { sessionStorage.removeItem(TOKEN_KEY); } catch { /* nothing kept */ }
+    state.token = null;
+    showError(`${method} ${url} → 401: enter the token to steer`);
+    await askToken();
+    return api(method, url, body, true);
+  }
   if (!response.ok) {
     const detail = data && data.detail ? data.detail : response.statusText;
     throw new ApiError(`${method} ${url} → ${response.status}: ${detail}`);

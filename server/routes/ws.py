@@ -144,14 +144,16 @@ async def answer(
             ),
         )
     if not authorized and not token_matches(runtime.settings.token_value, envelope.token):
-        reason = "none was sent" if envelope.token is None else "the token sent is not the right one"
-        exc = unauthorized(reason)
-        exc.detail = (
+        reason = (
+            "none was sent" if envelope.token is None else "the token sent is not the right one"
+        )
+        refusal = unauthorized(reason)
+        refusal.detail = (
             "steering needs the token: present it at connect (Authorization: Bearer, "
             f"?token=, or a 'bearer.<token>' subprotocol) or in the command's 'token' field ({reason})"
         )
-        exc.errors[0].reason = exc.detail
-        return error_frame(command_id, exc)
+        refusal.errors[0].reason = refusal.detail
+        return error_frame(command_id, refusal)
     try:
         command = commands.parse(envelope.name, envelope.args)
         result = await runtime.loop.submit(command)
@@ -186,7 +188,7 @@ async def _pump(websocket: WebSocket, channel: ClientChannel) -> None:
             channel.sending_since = None
             channel.sent += 1
     except ChannelClosedError:
-        await _close(websocket, GOING_AWAY)
+        await _close(websocket, channel.close_code)
     except Exception as exc:  # the client went away mid-send
         log.debug("client %d: send failed: %r", channel.client_id, exc)
 
@@ -282,6 +284,11 @@ async def _session(websocket: WebSocket, runtime: Runtime, authorized: bool) -> 
     except (WebSocketDisconnect, RuntimeError):
         pass  # the client is gone; receive() after a close raises RuntimeError
     finally:
+        if close_code == POLICY_VIOLATION:
+            # Let the pump deliver what is queued (the 429s) and close with the code.
+            channel.close_code = close_code
+            hub.disconnect(channel)
+            await asyncio.wait({pump}, timeout=CLOSE_TIMEOUT_S)
         hub.disconnect(channel)
         pump.cancel()
         await asyncio.wait({pump})

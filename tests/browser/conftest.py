@@ -7,9 +7,6 @@ so no browser is downloaded. Without /usr/bin/chromium the tests are skipped wit
 
 import os
 import shutil
-import subprocess
-import sys
-import tempfile
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,7 +15,8 @@ from typing import Any
 import httpx
 import pytest
 
-from tests.server.conftest import ROOT, free_port, wait_for
+from tests.server.conftest import ROOT, free_port
+from tests.server.procs import serve
 
 CHROMIUM = os.environ.get("AGV_TWIN_CHROMIUM", "/usr/bin/chromium")
 CHROMIUM_ARGS = [
@@ -48,43 +46,19 @@ class Service:
 @pytest.fixture(scope="session")
 def service() -> Iterator[Service]:
     """``agv-twin serve`` with its viser scene, on free ports, in its own process."""
-    port, viser_port = free_port(), free_port()
-    log = Path(tempfile.mkstemp(prefix="agv-twin-browser-", suffix=".log")[1])
-    env = {k: v for k, v in os.environ.items() if not k.startswith("AGV_TWIN_")}
-    env["PYTHONUNBUFFERED"] = "1"
-    command = [
-        sys.executable, "-m", "server.cli", "serve",
-        "--port", str(port), "--viser-port", str(viser_port),
-        "--seed", "1", "--speed", "4", "--log-level", "warning",
-    ]  # fmt: skip
-    with log.open("w") as out:
-        process = subprocess.Popen(command, cwd=ROOT, env=env, stdout=out, stderr=subprocess.STDOUT)
-    http = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=10.0)
-
-    def healthy() -> bool:
-        if process.poll() is not None:
-            raise AssertionError(f"the service exited:\n{log.read_text()}")
-        try:
-            return http.get("/healthz").status_code == 200
-        except httpx.TransportError:
-            return False
-
-    try:
-        wait_for(healthy, what="the service's /healthz")
-        yield Service(
-            base=f"http://127.0.0.1:{port}",
-            viser_url=f"http://127.0.0.1:{viser_port}/",
-            http=http,
-        )
-    finally:
-        http.close()
-        process.terminate()
-        try:
-            process.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
-        log.unlink(missing_ok=True)
+    viser_port = free_port()
+    args = [
+        "--viser-port",
+        str(viser_port),
+        "--seed",
+        "1",
+        "--speed",
+        "4",
+        "--log-level",
+        "warning",
+    ]
+    with serve(args) as served, httpx.Client(base_url=served.base, timeout=10.0) as http:
+        yield Service(base=served.base, viser_url=f"http://127.0.0.1:{viser_port}/", http=http)
 
 
 @pytest.fixture(scope="module")

@@ -1,5 +1,8 @@
 """An exception inside the twin: the visible fault state, the service staying up, recovery."""
 
+import concurrent.futures
+import dataclasses
+import math
 import threading
 from collections.abc import Iterator
 from typing import Any
@@ -8,7 +11,7 @@ import pytest
 
 from server.app import create_app
 from server.settings import ServerSettings
-from tests.server.conftest import TestClient, wait_for
+from tests.server.conftest import DEADLINE_S, TestClient, wait_for
 from twin import Snapshot, Twin, TwinConfig, TwinDivergedError
 
 
@@ -123,3 +126,70 @@ def test_a_path_the_twin_refuses_changes_nothing(failing: TestClient, board: Swi
     assert failing.get("/api/path").json() == before
     assert failing.get("/api/sim").json()["run"] == run
     assert health(failing)["status"] == "ok"
+
+
+# ------------------------------------------------------------------ non-finite numbers, no hangs
+
+
+class NanBoard:
+    """Makes the twins return a snapshot with a NaN (without raising) on demand."""
+
+    def __init__(self) -> None:
+        self.nan = threading.Event()
+
+    def factory(self, config: TwinConfig, seed: int) -> Twin:
+        board = self
+
+        class NanTwin(Twin):
+            def advance(self, steps: int) -> Snapshot:
+                snap = super().advance(steps)
+                if board.nan.is_set():
+                    bad = dataclasses.replace(snap.estimate, x_m=math.nan)
+                    return dataclasses.replace(snap, estimate=bad)
+                return snap
+
+        return NanTwin(config, seed=seed)
+
+
+def test_a_non_finite_snapshot_is_a_fault_and_a_reset_recovers() -> None:
+    board = NanBoard()
+    app = create_app(ServerSettings(log_level="critical"), twin_factory=board.factory)
+    with TestClient(app) as client, client.websocket_connect("/ws/telemetry") as ws:
+        assert ws.receive_json()["type"] == "hello"
+        board.nan.set()
+        for _ in range(500):
+            frame = ws.receive_json()
+            if frame["type"] == "event" and frame["kind"] == "loop":
+                break
+        assert frame["data"]["state"] == "fault"
+        assert "NonFiniteStateError: non-finite estimate.x_m" in frame["data"]["reason"]
+        h = health(client)
+        assert h["status"] == "fault" and "non-finite estimate.x_m" in h["loop"]["fault"]
+        # What is published stays finite: the last good snapshot, in the fault state.
+        state = client.get("/api/state")
+        assert state.status_code == 200
+        assert state.json()["state"] == "fault"
+        assert math.isfinite(state.json()["estimate"]["x_m"])
+        board.nan.clear()
+        assert client.post("/api/sim/reset").json()["fault"] is None
+        assert health(client)["status"] == "ok"
+
+
+def test_no_request_hangs_in_the_fault_state(failing: TestClient, board: Switchboard) -> None:
+    """Every route answers (within the deadline) while the loop is faulted: no 5xx but the
+    documented 500 of a step into a broken twin, and never a hang."""
+    from tests.server.test_access import WRITES
+
+    board.diverge.set()
+    wait_for(lambda: health(failing)["status"] == "fault", what="the fault")
+    reads = ["/healthz", "/api/state", "/api/sim", "/api/path", "/api/mode", "/api/faults"]
+    reads += ["/api/metrics", "/api/events", "/api/paths", "/openapi.json"]
+    calls: list[tuple[str, str, Any]] = [("GET", path, None) for path in reads]
+    calls += [c for c in WRITES if c[1] not in ("/api/sim/reset", "/api/scenario")]
+    with concurrent.futures.ThreadPoolExecutor(max_workers=4) as pool:
+        for method, path, body in calls:
+            future = pool.submit(failing.request, method, path, json=body)
+            response = future.result(timeout=DEADLINE_S)
+            assert response.status_code in (200, 409, 422), (method, path, response.text)
+    board.diverge.clear()
+    assert failing.post("/api/sim/reset").status_code == 200
