@@ -176,7 +176,8 @@ class Twin:
         # The start pose is known (the vehicle is set down on the path's start), so it serves
         # as the first fix: the first nail already gives a heading fix.
         self._last_fix: _NailFix | None = self._start_fix(x0, y0, yaw0)
-        self._watched: dict[int, list[float]] = {}
+        # Map nails the estimated bar has come near: nail id → read since.
+        self._watched: dict[int, bool] = {}
 
         self._follower = PathFollower(cfg.guidance, self.path, vehicle.track_width_m)
         self._command: GuidanceCommand | None = None
@@ -391,9 +392,8 @@ class Twin:
             )
             return
         nail_x, nail_y = self.nail_map.surveyed_position(nail_id)
-        watched = self._watched.get(nail_id)
-        if watched is not None:
-            watched[1] = 1.0
+        if nail_id in self._watched:
+            self._watched[nail_id] = True
         if not math.isfinite(usable):
             self._nail_event(
                 t, "clipped", nail_id, nail_x, nail_y, delta_d, 0.0, 0.0, before, sample
@@ -488,25 +488,21 @@ class Twin:
         bar_y = self._est_y + self._bar_offset * s
         radius = self.config.nails.association_radius_m
         for nail_id in self.nail_map.near_surveyed(bar_x, bar_y):
-            nx, ny = self.nail_map.surveyed_position(nail_id)
-            distance = math.hypot(nx - bar_x, ny - bar_y)
-            watched = self._watched.get(nail_id)
-            if watched is None:
-                if distance < radius:
-                    self._watched[nail_id] = [distance, 0.0]
-            else:
-                watched[0] = min(watched[0], distance)
+            if nail_id not in self._watched:
+                nx, ny = self.nail_map.surveyed_position(nail_id)
+                if math.hypot(nx - bar_x, ny - bar_y) < radius:
+                    self._watched[nail_id] = False
         for nail_id in list(self._watched):
             nx, ny = self.nail_map.surveyed_position(nail_id)
-            if math.hypot(nx - bar_x, ny - bar_y) > 2.0 * radius and not self._detector.in_pass:
-                _closest, was_read = self._watched.pop(nail_id)
-                if not was_read:
-                    pose = self._estimate_pose()
-                    self._events.append(
-                        NailEvent(
-                            t, "missed", nail_id, nx, ny, math.nan, 0.0, 0.0, pose, pose, math.nan
-                        )
+            passed = math.hypot(nx - bar_x, ny - bar_y) > 2.0 * radius
+            # pop() only once the bar has passed: its value says whether the nail was read.
+            if passed and not self._detector.in_pass and not self._watched.pop(nail_id):
+                pose = self._estimate_pose()
+                self._events.append(
+                    NailEvent(
+                        t, "missed", nail_id, nx, ny, math.nan, 0.0, 0.0, pose, pose, math.nan
                     )
+                )
 
     def _nail_event(
         self,
