@@ -45,5 +45,22 @@ def test_the_scene_gui_steers_through_the_queue(live: LiveServer) -> None:
         messages = _receive_until(ws, lambda m: _mode_dropdown(m) is not None)
         mode_uuid = _mode_dropdown(messages)
         assert mode_uuid is not None
-        _choose_as_a_browser(ws, mode_uuid, "conventional")
-        wait_for(lambda: live.get("/api/mode")["name"] == "conventional", what="conventional")
+
+        # viser takes a client's GUI actions only once it has registered the client from its
+        # first camera report, which it does on another thread; a browser reports its camera
+        # long before anyone clicks. Here the click follows at once, so it is repeated until
+        # the registration has caught up (each repeat is the same command: idempotent).
+        def changed() -> bool:
+            _choose_as_a_browser(ws, mode_uuid, "conventional")
+            try:
+                return bool(
+                    wait_for(
+                        lambda: live.get("/api/mode")["name"] == "conventional",
+                        timeout=1.0,
+                        what="conventional",
+                    )
+                )
+            except AssertionError:
+                return False
+
+        wait_for(changed, what="the scene's mode change to reach the service")
