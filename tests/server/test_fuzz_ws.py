@@ -9,7 +9,8 @@ import asyncio
 import contextlib
 import json
 import random
-import time
+import subprocess
+import sys
 from collections.abc import Callable, Iterator
 from typing import Any
 
@@ -171,35 +172,69 @@ async def _fuzz_client(url: str, seed: int, tally: dict[str, int]) -> None:
         tally["protocol_oversized"] = tally.get("protocol_oversized", 0) + 1
 
 
-async def _watch(url: str, stop: asyncio.Event, least_s: float = 1.0) -> tuple[int, float]:
-    """Telemetry frames delivered until ``stop`` (over ``least_s`` at least), and the span of
-    simulated-service time they cover (their ``wall_time`` stamps): a client that gets every
-    frame sees the stream rate, one that is slowed down or dropped behind sees less."""
-    async with connect(url) as ws:
-        stream = Stream(ws)
-        first = await stream.telemetry()
-        start = time.monotonic()
-        count, last = 0, first
-        while not stop.is_set() or time.monotonic() - start < least_s:
-            frame = await stream.recv(20)
-            if frame["type"] == "telemetry":
-                count += 1
-                last = frame
-        return count, last["wall_time"] - first["wall_time"]
+#: The watching client, run in a process of its own: in the test's process it would share one
+#: event loop and one interpreter lock with the clients that fuzz, and the frames it could not
+#: read in time (dropped by the service as stale, as they should be) would be the test's doing.
+#: It counts telemetry frames until its standard input closes (over a second at least), then
+#: prints the count and the span of their ``wall_time`` stamps.
+WATCHER = """
+import json, sys, threading, time
+from websockets.sync.client import connect
+done = threading.Event()
+threading.Thread(target=lambda: (sys.stdin.read(), done.set()), daemon=True).start()
+with connect(sys.argv[1], max_size=None) as ws:
+    first = None
+    count = 0
+    print("ready", flush=True)
+    start = time.monotonic()
+    while not done.is_set() or time.monotonic() - start < 1.0:
+        frame = json.loads(ws.recv(timeout=20))
+        if frame["type"] == "telemetry":
+            if first is None:
+                first = frame
+                continue
+            count += 1
+            last = frame
+print(count, last["wall_time"] - first["wall_time"], flush=True)
+"""
+
+
+@contextlib.contextmanager
+def _watching(url: str) -> Iterator[Callable[[], tuple[int, float]]]:
+    """A watcher process on ``url``; call the yielded function to stop it and get its figures."""
+    process = subprocess.Popen(
+        [sys.executable, "-c", WATCHER, url],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    assert process.stdout is not None and process.stdin is not None
+    try:
+        assert process.stdout.readline().strip() == "ready"
+
+        def stop() -> tuple[int, float]:
+            assert process.stdin is not None and process.stdout is not None
+            process.stdin.close()
+            count, span = process.stdout.readline().split()
+            return int(count), float(span)
+
+        yield stop
+    finally:
+        if process.poll() is None:
+            process.kill()
+        process.wait(timeout=30)
 
 
 def test_malformed_frames_from_several_clients(fuzz_server: Served) -> None:
     url = fuzz_server.ws_url
     tally: dict[str, int] = {}
 
-    async def run() -> tuple[int, float]:
-        stop = asyncio.Event()
-        watcher = asyncio.create_task(_watch(url, stop))
+    async def run() -> None:
         await asyncio.gather(*(_fuzz_client(url, seed, tally) for seed in range(CLIENTS)))
-        stop.set()
-        return await watcher
 
-    frames, seconds = asyncio.run(run())
+    with _watching(url) as stop_watching:
+        asyncio.run(run())
+        frames, seconds = stop_watching()
 
     sent = sum(tally.values())
     print(f"\nWS fuzz: {sent} frames from {CLIENTS} clients in {seconds:.1f} s: {tally}")
@@ -245,18 +280,13 @@ def test_a_flooding_client_is_cut_off_and_the_others_keep_their_rate(live: LiveS
                     await ws.send(frame)
                     sent += 1
                     if sent % 10 == 0:
-                        await asyncio.sleep(0)  # let the reader and the watcher run
+                        await asyncio.sleep(0)  # let the reader run
             return sent, await reader
 
-    async def run() -> tuple[tuple[int, int | None], tuple[int, float]]:
-        stop = asyncio.Event()
-        watcher = asyncio.create_task(_watch(live.ws_url, stop))
-        result = await flood()
-        stop.set()
-        return result, await watcher
-
     codes: dict[int, int] = {}
-    (sent, code), (frames, seconds) = asyncio.run(run())
+    with _watching(live.ws_url) as stop_watching:
+        sent, code = asyncio.run(flood())
+        frames, seconds = stop_watching()
     rate = frames / seconds
     print(
         f"\nflood: cut off after {sent} frames, errors {codes}, close {code}; watcher {rate:.1f}/s"
