@@ -6,6 +6,7 @@ Only this module turns a twin's snapshot into JSON, and only at the stream rate.
 NaN: a non-finite number (a nail missed has no measured offset) is written as ``null``.
 """
 
+import dataclasses
 import math
 from typing import Any
 
@@ -132,17 +133,8 @@ def telemetry_frame(
             "p_cross_rad2": flt.p_cross_rad2,
             "p_drift_rad2": flt.p_drift_rad2,
         },
-        "metrics": {
-            "samples": m.samples,
-            "mean_abs_x_dev_m": m.mean_abs_x_dev_m,
-            "mean_abs_y_dev_m": m.mean_abs_y_dev_m,
-            "heading_rms_error_rad": m.heading_rms_error_rad,
-            "inertial_heading_rms_error_rad": m.inertial_heading_rms_error_rad,
-            "max_cross_track_m": m.max_cross_track_m,
-            "max_heading_error_rad": m.max_heading_error_rad,
-            "laps": m.laps,
-            "distance_m": m.distance_m,
-        },
+        # The twin's Metrics record, field for field (schema: server.schemas.Metrics).
+        "metrics": dataclasses.asdict(m),
     }
 
 
