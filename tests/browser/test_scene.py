@@ -80,15 +80,19 @@ def test_a_path_change_from_the_dashboard_shows_in_the_scene(
         scene = context.new_page()
         messages = open_scene(service, scene)
         poll(scene, lambda: messages.names() >= WANTED)
-        before = messages.count("/path")
+        before = len(service.get("/api/path")["nails"])
         dashboard = context.new_page()
         dashboard.goto(service.base + "/")
         dashboard.wait_for_function("document.getElementById('conn').textContent === 'live'")
-        dashboard.select_option("#preset", "curve")
-        dashboard.click("#form-preset button[type=submit]")
-        poll(scene, lambda: messages.count("/path") > before)
-        assert service.get("/api/path")["preset"] == "curve"
-        nails = len(service.get("/api/path")["nails"])
+        # The dashboard's waypoints with a nail every 0.5 m: more nails than the trapezoid has,
+        # so the scene's new nails cannot be a re-send of the old path's.
+        dashboard.fill("#wp-spacing", "0.5")
+        dashboard.click("#form-waypoints button[type=submit]")
+        poll(scene, lambda: len(service.get("/api/path")["nails"]) > before)
+        path = service.get("/api/path")
+        assert path["preset"] is None and path["closed"]
+        nails = len(path["nails"])
         poll(scene, lambda: messages.count(f"/nails/{nails - 1}") >= 1)
+        assert messages.count("/path") >= 2  # built at start, rebuilt for the new path
     finally:
         context.close()
