@@ -131,8 +131,13 @@ def test_on_a_real_floor_the_readings_carry_the_nails_errors() -> None:
     """With the realistic budget each nail's strength and the floor's height at it change the
     slope the bench calibrated (about 6 % per mm of height): the reading is off by a share of
     the offset, and by the bar's noise, not by more."""
+    twin = Twin(TwinConfig(), seed=11)
+    linear_range_m = twin.calibration.linear_range_m
     _, events = run_lap(TwinConfig(), seed=11)
-    reads = [e for e in events if e.kind == "read"]
+    # Beyond the linear range Δd comes from the sweep's table and its error is the table's.
+    reads = [
+        e for e in events if e.kind == "read" and abs(e.true_bar_offset_m) <= linear_range_m
+    ]
     assert len(reads) >= 8
     errors = [abs(e.delta_d_m - e.true_bar_offset_m) for e in reads]
     assert all(
