@@ -135,9 +135,7 @@ def test_on_a_real_floor_the_readings_carry_the_nails_errors() -> None:
     linear_range_m = twin.calibration.linear_range_m
     _, events = run_lap(TwinConfig(), seed=11)
     # Beyond the linear range Δd comes from the sweep's table and its error is the table's.
-    reads = [
-        e for e in events if e.kind == "read" and abs(e.true_bar_offset_m) <= linear_range_m
-    ]
+    reads = [e for e in events if e.kind == "read" and abs(e.true_bar_offset_m) <= linear_range_m]
     assert len(reads) >= 8
     errors = [abs(e.delta_d_m - e.true_bar_offset_m) for e in reads]
     assert all(
