@@ -421,6 +421,13 @@ class Guidance(Response):
     finished: bool = Field(description="The end of an open path is reached.")
 
 
+class Navigation(Response):
+    """The guide line of nails and the progress watch: what a driver's display would alarm on."""
+
+    line: LineStatus
+    stalled: bool = Field(description="No progress along the path for the stall time.")
+
+
 class HelloFrame(Response):
     """Sent once on connection."""
 
@@ -462,6 +469,7 @@ class TelemetryFrame(Response):
         "the first update."
     )
     metrics: Metrics = Field(description="The running figures (the paper's Table 3 and more).")
+    navigation: Navigation
 
 
 #: What a nail frame's ``kind`` can be (see :class:`twin.NailEvent`).
@@ -503,7 +511,17 @@ class NailFrame(NailEvent):
 
 
 EventKind = Literal[
-    "mode", "path", "fault", "sim", "loop", "finished", "scenario", "compare", "recording"
+    "mode",
+    "path",
+    "fault",
+    "sim",
+    "loop",
+    "finished",
+    "scenario",
+    "compare",
+    "recording",
+    "line",
+    "stall",
 ]
 
 

@@ -28,6 +28,7 @@ from server.schemas import (
     LoggedFrame,
     ModeInfo,
     NailFrame,
+    Navigation,
     TelemetryFrame,
     Wheels,
     dumps,
@@ -109,6 +110,7 @@ def telemetry_frame(
         ),
         filter=snap.filter,
         metrics=snap.metrics,
+        navigation=Navigation(line=snap.line, stalled=snap.stalled),
     )
 
 

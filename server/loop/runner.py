@@ -95,6 +95,7 @@ class TwinSlot:
     twin: Twin
     snapshot: Snapshot
     finished: bool = False
+    stalled: bool = False
 
 
 class SimLoop(CommandHandling):
@@ -437,6 +438,27 @@ class SimLoop(CommandHandling):
     def _observe(self, slot: TwinSlot, snap: Snapshot, wall: float) -> None:
         for event in snap.nail_events:
             self._publisher.nail(event, twin=slot.name, wall_time=wall, run=self.run)
+        for change in snap.line_events:
+            self._event(
+                "line",
+                {
+                    "state": change.state,
+                    "previous": change.previous,
+                    "reason": change.reason,
+                    "missed_in_row": change.missed_in_row,
+                    "cross_sigma_m": change.cross_sigma_m,
+                },
+                twin=slot.name,
+                t_s=change.t_s,
+            )
+        if snap.stalled != slot.stalled:
+            slot.stalled = snap.stalled
+            self._event(
+                "stall",
+                {"stalled": snap.stalled, "progress_m": snap.progress_m},
+                twin=slot.name,
+                t_s=snap.t_s,
+            )
         if snap.finished and not slot.finished:
             slot.finished = True
             self._event(

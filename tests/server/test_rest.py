@@ -122,7 +122,8 @@ def test_events_with_cursor(client: TestClient) -> None:
     client.put("/api/faults/gyro-drift", json={"bias_dps": 1.0})
     client.post("/api/sim/pause")
     page = client.get(f"/api/events?since={first['next']}").json()
-    kinds = [e["kind"] for e in page["events"] if e["type"] == "event"]
+    # The switch to conventional also turns the guide line off: its event is tested below.
+    kinds = [e["kind"] for e in page["events"] if e["type"] == "event" and e["kind"] != "line"]
     assert kinds == ["mode", "fault", "sim"]
     ids = [e["id"] for e in page["events"]]
     assert ids == sorted(ids) and ids[0] == first["next"] + 1
@@ -156,6 +157,29 @@ def test_health_shows_the_guide_line(client: TestClient) -> None:
     assert line["response"] == "none" and line["missed_in_row"] >= 0
     assert 0.0 <= line["cross_sigma_m"] < 0.1
     assert navigation["stalled"] is False
+
+
+def test_the_guide_line_is_in_every_frame_and_its_changes_are_events(client: TestClient) -> None:
+    frame = client.get("/api/state").json()
+    assert frame["navigation"]["line"]["state"] in ("locked", "degraded")
+    assert frame["navigation"]["stalled"] is False
+    since = client.get("/api/events").json()["next"]
+    client.put("/api/mode", json={"mode": "conventional"})
+    wait_for(lambda: client.get("/api/state").json()["navigation"]["line"]["state"] == "off")
+    client.put("/api/mode", json={"mode": "improved"})
+
+    def line_events() -> list[dict[str, Any]]:
+        page = client.get(f"/api/events?since={since}").json()
+        return [e for e in page["events"] if e["type"] == "event" and e["kind"] == "line"]
+
+    changes = wait_for(lambda: len(found := line_events()) >= 2 and found)
+    assert changes[0]["data"]["state"] == "off" and changes[0]["twin"] == "main"
+    switched_on = changes[1]["data"]
+    assert switched_on["previous"] == "off" and switched_on["state"] == "degraded"
+    assert switched_on["reason"] == "nail correction switched on"
+    assert changes[1]["t_s"] >= changes[0]["t_s"]
+    # The fresh fix window closes at the next nails.
+    wait_for(lambda: client.get("/api/state").json()["navigation"]["line"]["state"] == "locked")
 
 
 def test_ws_schema_is_published_and_versioned(client: TestClient) -> None:
