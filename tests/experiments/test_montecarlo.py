@@ -155,7 +155,7 @@ def test_montecarlo_drives_the_runs_table3_drives(
     table3 stored are read, not driven again (all but the first seed's, which carry traces)."""
     out = tmp_path / "shared"
     args = ["--paths", "trapezoid", "--out", out, "--jobs", "1", "--no-progress"]
-    assert _run("table3", "--seeds", "2", *args) == 0
+    assert _run("table3", "--seeds", "2", "--profile", "extended", "--laps", "1", *args) == 0
     capsys.readouterr()
     assert _run("montecarlo", "--seeds", str(SEEDS), "--tolerance-cm", "1", *args, "--resume") == 0
     assert f"runs: {2 * (SEEDS - 1)} computed, 2 read from" in capsys.readouterr().out
