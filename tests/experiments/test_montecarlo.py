@@ -160,8 +160,11 @@ def test_montecarlo_drives_the_runs_table3_drives(
     assert _run("montecarlo", "--seeds", str(SEEDS), "--tolerance-cm", "1", *args, "--resume") == 0
     assert f"runs: {2 * (SEEDS - 1)} computed, 2 read from" in capsys.readouterr().out
     table3 = _load(out / "table3.json")["runs"]
+    # table3's records also say the profile and the laps one by one.
     assert _load(out / "montecarlo.json")["runs"][:2] == [
-        r for r in table3 if r["mode"] == "improved"
+        {k: v for k, v in r.items() if k not in ("profile", "per_lap")}
+        for r in table3
+        if r["mode"] == "improved"
     ]
     mine = _load(montecarlo_dir / "montecarlo.json")
     again = _load(out / "montecarlo.json")
