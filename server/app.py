@@ -27,7 +27,7 @@ from server.deps import Runtime
 from server.errors import ApiError, ErrorBody, FieldError, from_pydantic, summarize
 from server.events import EventLog
 from server.hub import Hub
-from server.limits import BodySizeLimitMiddleware
+from server.limits import BodySizeLimitMiddleware, WriteRateLimitMiddleware
 from server.loop import SimLoop, TwinFactory
 from server.monitoring import install_metrics
 from server.origin import OriginMiddleware, OriginPolicy
@@ -183,6 +183,12 @@ def create_app(
     # Read by server.auth on every request; the settings object itself is not on app.state.
     app.state.token = settings.token_value
     app.add_middleware(BodySizeLimitMiddleware, max_bytes=settings.max_body_bytes)
+    # Before the body is read: a throttled write costs the service next to nothing.
+    app.add_middleware(
+        WriteRateLimitMiddleware,
+        rate_hz=settings.rest_write_rate_hz,
+        burst=settings.rest_write_burst,
+    )
     if settings.cors_origins:
         app.add_middleware(
             CORSMiddleware,

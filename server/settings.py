@@ -157,6 +157,15 @@ class ServerSettings(BaseSettings):
             "requests for other names are refused (a guard against DNS rebinding)."
         ),
     )
+    rest_write_rate_hz: float = Field(
+        20.0,
+        gt=0.0,
+        le=10_000.0,
+        description="Sustained REST writes (PUT, POST, DELETE) per second per client address.",
+    )
+    rest_write_burst: int = Field(
+        40, ge=1, le=100_000, description="REST writes a client address may send in one burst."
+    )
     ws_command_rate_hz: float = Field(
         20.0, gt=0.0, le=10_000.0, description="Sustained WebSocket commands per second per client."
     )

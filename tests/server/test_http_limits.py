@@ -1,15 +1,22 @@
 """HTTP limits of a real ``agv-twin serve``: an oversized request head is refused as it arrives,
 a client that sends its head too slowly is disconnected, and connections past the cap get 503;
-the telemetry stream keeps flowing meanwhile, and the service serves normally afterwards."""
+the telemetry stream keeps flowing meanwhile, and the service serves normally afterwards. REST
+writes past a client's bucket are refused with a 429 and change nothing."""
 
+import asyncio
 import contextlib
 import socket
 import time
 from collections.abc import Iterator
+from typing import Any
 
 import httpx
 import pytest
 
+from server.app import create_app
+from server.limits import MAX_CLIENTS, WriteRateLimitMiddleware
+from server.settings import ServerSettings
+from tests.server.conftest import local_client, wait_for
 from tests.server.procs import Served, serve
 
 HEADER_TIMEOUT_S = 1.0
@@ -107,3 +114,88 @@ def test_connections_past_the_cap_get_503(limited: Served) -> None:
     while not served():
         assert time.monotonic() < deadline, "the cap was not released"
         time.sleep(0.05)
+
+
+# ------------------------------------------------------------------ the REST write throttle
+
+
+def test_writes_over_a_clients_bucket_are_refused_and_change_nothing() -> None:
+    """Writes past the burst get a 429 with Retry-After before anything is read or changed;
+    reads are not throttled; the bucket fills again at the configured rate."""
+    settings = ServerSettings(log_level="warning", rest_write_rate_hz=2.0, rest_write_burst=3)
+    with local_client(create_app(settings)) as client:
+        answers = [client.post("/api/sim/pause").status_code for _ in range(3)]
+        assert answers == [200, 200, 200]
+        before = client.get("/api/mode").json()
+        refused = client.put("/api/mode", json={"mode": "conventional"})
+        assert refused.status_code == 429
+        assert int(refused.headers["retry-after"]) >= 1
+        body = refused.json()
+        assert body["errors"][0]["type"] == "rate_limited"
+        assert "nothing changed" in body["detail"]
+        assert client.get("/api/mode").json() == before  # reads go on; nothing changed
+        assert all(client.get("/api/sim").status_code == 200 for _ in range(20))
+        wait_for(
+            lambda: client.put("/api/mode", json={"mode": "conventional"}).status_code == 200,
+            what="the bucket to fill again",
+        )
+        assert client.get("/api/mode").json()["name"] == "conventional"
+
+
+def test_each_client_address_has_its_own_bucket() -> None:
+    clock = [0.0]
+    seen: list[str] = []
+
+    async def app(scope: Any, receive: Any, send: Any) -> None:
+        seen.append(scope["client"][0])
+        await send({"type": "http.response.start", "status": 204, "headers": []})
+        await send({"type": "http.response.body", "body": b""})
+
+    limiter = WriteRateLimitMiddleware(app, rate_hz=1.0, burst=1, clock=lambda: clock[0])
+    statuses: list[int] = []
+
+    async def write(address: str, method: str = "POST") -> None:
+        scope = {"type": "http", "method": method, "client": (address, 1234), "headers": []}
+
+        async def receive() -> dict[str, Any]:
+            return {"type": "http.request", "body": b"", "more_body": False}
+
+        async def send(message: dict[str, Any]) -> None:
+            if message["type"] == "http.response.start":
+                statuses.append(message["status"])
+
+        await limiter(scope, receive, send)
+
+    async def run() -> None:
+        await write("10.0.0.1")
+        await write("10.0.0.1")  # over its bucket
+        await write("10.0.0.2")  # another client: its own bucket
+        await write("10.0.0.1", method="GET")  # reads pass
+        clock[0] = 1.0
+        await write("10.0.0.1")  # filled again after 1 / rate
+
+    asyncio.run(run())
+    assert statuses == [204, 429, 204, 204, 204]
+    assert seen == ["10.0.0.1", "10.0.0.2", "10.0.0.1", "10.0.0.1"]
+
+
+def test_the_throttle_keeps_a_bounded_number_of_clients() -> None:
+    async def app(scope: Any, receive: Any, send: Any) -> None:
+        await send({"type": "http.response.start", "status": 204, "headers": []})
+        await send({"type": "http.response.body", "body": b""})
+
+    limiter = WriteRateLimitMiddleware(app, rate_hz=1.0, burst=1)
+
+    async def noop(message: dict[str, Any]) -> None:
+        return None
+
+    async def receive() -> dict[str, Any]:
+        return {"type": "http.request", "body": b"", "more_body": False}
+
+    async def run() -> None:
+        for i in range(MAX_CLIENTS + 100):
+            scope = {"type": "http", "method": "PUT", "client": (f"10.{i}", 1), "headers": []}
+            await limiter(scope, receive, noop)
+
+    asyncio.run(run())
+    assert len(limiter._buckets) == MAX_CLIENTS
