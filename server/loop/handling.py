@@ -19,8 +19,8 @@ once it is in, so the wait costs no simulated time.
 """
 
 import asyncio
-from collections.abc import Callable
-from typing import Any
+from collections.abc import Awaitable, Callable
+from typing import Any, TypeVar
 
 from pydantic_core import to_jsonable_python
 
@@ -54,6 +54,8 @@ from server.schemas import (
 from server.settings import ServerSettings
 from twin import GyroDrift, ModeConfig, NailMapConfig, Twin, TwinConfig, check_nail_count
 
+T = TypeVar("T")
+
 #: The fault kinds that can be injected (GET /api/faults).
 FAULT_KINDS = ["gyro-drift"]
 
@@ -65,6 +67,7 @@ class CommandHandling:
     _base_config: TwinConfig
     _settings: ServerSettings
     _sim_clock: SimClock
+    _clock: Callable[[], float]
     seed: int
     speed: float
     paused: bool
@@ -107,6 +110,9 @@ class CommandHandling:
     def _publish_all(self) -> None:
         raise NotImplementedError
 
+    def _publish_if_due(self, now: float) -> None:
+        raise NotImplementedError
+
     def _event(self, kind: EventKind, data: dict[str, Any]) -> None:
         raise NotImplementedError
 
@@ -122,6 +128,17 @@ class CommandHandling:
 
     def faults_info(self) -> FaultsInfo:
         raise NotImplementedError
+
+    async def _streaming_while(self, work: Awaitable[T]) -> T:
+        """Await ``work`` (done in a worker thread) with the frames flowing meanwhile, at the
+        stream's period: the twins stand still, since what is built will replace them or join
+        them at this instant, and every watcher goes on getting frames."""
+        job = asyncio.ensure_future(work)
+        while not job.done():
+            await asyncio.wait({job}, timeout=self._frame_period)
+            if not job.done():
+                self._publish_all()
+        return job.result()
 
     # ----------------------------------------------------------------------------- commands
 
@@ -263,18 +280,12 @@ class CommandHandling:
                 "(POST /api/sim/reset), then add it",
             )
         config = self.config.model_copy(update={"mode": mode})
-        job = asyncio.ensure_future(
-            asyncio.to_thread(
-                caught_up, self._factory, config, self.seed, steps, tuple(self._drifts)
-            )
-        )
-        while not job.done():
-            # Frames keep flowing while the twin catches up (the twins stand still).
-            await asyncio.wait({job}, timeout=self._frame_period)
-            if not job.done():
-                self._publish_all()
         try:
-            twin = job.result()
+            twin = await self._streaming_while(
+                asyncio.to_thread(
+                    caught_up, self._factory, config, self.seed, steps, tuple(self._drifts)
+                )
+            )
         except Exception as exc:
             raise ApiError(
                 422, f"the twin cannot run this mode: {type(exc).__name__}: {exc}"
@@ -319,6 +330,7 @@ class CommandHandling:
                 raise ApiError(500, f"the twin failed: {self.fault}")
             left -= n
             if left:
+                self._publish_if_due(self._clock())  # watchers see the steps as they go
                 await asyncio.sleep(0)
         self._event("sim", {"action": "stepped", "steps": steps})
         self._publish_all()

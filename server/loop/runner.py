@@ -27,7 +27,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from server.commands import Command, SetCompare
+from server.commands import Command, SetCompare, Step
 from server.errors import ApiError
 from server.events import EventLog
 from server.hub import Hub
@@ -233,10 +233,14 @@ class SimLoop(CommandHandling):
         twin the time its catching up may take (at the measured step cost, with a margin for
         a busy machine)."""
         wait = self._settings.command_timeout_s
+        clock = self._sim_clock
         if isinstance(command, SetCompare):
-            clock = self._sim_clock
             catch_up_steps = min(clock.t_s, self._settings.compare_max_catch_up_s) / clock.dt
             wait += CATCH_UP_MARGIN * catch_up_steps * clock.step_cost_s
+        elif isinstance(command, Step):
+            # Stepping is work asked for, done in slices with the stream going on: the
+            # request waits for it rather than being told "cancelled" while it is carried out.
+            wait += CATCH_UP_MARGIN * command.steps * clock.step_cost_s * len(self._slots)
         return wait
 
     def submit_threadsafe(self, command: Command) -> "concurrent.futures.Future[Any]":
@@ -312,7 +316,7 @@ class SimLoop(CommandHandling):
         # A new twin is not yet shared with anyone, so it may be built in a worker thread; the
         # event loop goes on serving sockets meanwhile.
         return {
-            name: await asyncio.to_thread(self._factory, twin_config, seed)
+            name: await self._streaming_while(asyncio.to_thread(self._factory, twin_config, seed))
             for name, twin_config in self._twin_configs(config).items()
         }
 
@@ -394,6 +398,10 @@ class SimLoop(CommandHandling):
         if self.fault is None and not self.paused:
             await self._catch_up(now)
         self._sim_clock.measure_rate(now)
+        self._publish_if_due(now)
+
+    def _publish_if_due(self, now: float) -> None:
+        """Publish every twin's frame if the stream's period has come round."""
         if now >= self._next_frame:
             self._publish_all()
             self._next_frame += self._frame_period

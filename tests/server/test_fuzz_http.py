@@ -23,9 +23,14 @@ from tests.server.procs import Served, serve
 CASES_PER_OPERATION = 80
 
 
+#: The fuzzer sends writes back to back: a throttle that let it through would spend most of
+#: its cases on 429s (the throttle has tests of its own, in test_http_limits.py).
+UNTHROTTLED = {"AGV_TWIN_REST_WRITE_RATE_HZ": "10000", "AGV_TWIN_REST_WRITE_BURST": "100000"}
+
+
 @pytest.fixture(scope="module")
 def fuzz_server() -> Iterator[Served]:
-    with serve(["--no-scene", "--log-level", "warning", "--seed", "1"]) as served:
+    with serve(["--no-scene", "--log-level", "warning", "--seed", "1"], env=UNTHROTTLED) as served:
         yield served
 
 
@@ -106,7 +111,7 @@ GUARDED_CASES = 8
 @pytest.fixture(scope="module")
 def guarded_server() -> Iterator[Served]:
     args = ["--no-scene", "--log-level", "warning"]
-    with serve(args, env={"AGV_TWIN_TOKEN": TOKEN}) as served:
+    with serve(args, env={"AGV_TWIN_TOKEN": TOKEN, **UNTHROTTLED}) as served:
         yield served
 
 

@@ -20,9 +20,10 @@ from urllib.parse import urlsplit
 import httpx
 import pytest
 
-from server.schemas import TelemetryFrame, server_frame_adapter
+from server.schemas import MAX_STEP_STEPS, TelemetryFrame, server_frame_adapter
 from server.settings import ServerSettings
 from tests.server.conftest import LiveServer, wait_for
+from tests.server.procs import own_live_server
 from tests.server.wsclient import Frame, Stream, connect
 
 STREAM_RATE_HZ = 50.0
@@ -313,3 +314,37 @@ def test_rest_state_is_the_telemetry_frame(live: LiveServer) -> None:
     assert set(metrics["metrics"]) == set(state["metrics"])
     health = live.get("/healthz")
     assert health["status"] == "ok" and health["loop"]["state"] == "running"
+
+
+def test_a_minute_stepped_while_paused_streams_as_it_goes_and_is_answered() -> None:
+    """The largest step (a simulated minute) is done in slices: watchers get frames of the
+    steps as they are taken, and the request waits for it (200 with all steps done), however
+    slow the machine: never "cancelled" while it is carried out."""
+    steps = MAX_STEP_STEPS
+
+    async def body(server: LiveServer) -> None:
+        async with (
+            connect(server.ws_url) as ws,
+            httpx.AsyncClient(base_url=server.base, timeout=600) as http,
+        ):
+            stream = Stream(ws)
+            held = (await http.post("/api/sim/pause")).json()
+            await stream.telemetry(lambda f: f["state"] == "paused")
+            watched: list[Frame] = []
+
+            async def watch() -> None:
+                while True:
+                    frame = await stream.recv(600)
+                    if frame["type"] == "telemetry":
+                        watched.append(frame)
+
+            watching = asyncio.create_task(watch())
+            answer = await http.post("/api/sim/step", json={"steps": steps})
+            watching.cancel()
+            assert answer.status_code == 200, answer.text
+            assert answer.json()["step"] == held["step"] + steps
+            during = {f["step"] for f in watched if held["step"] < f["step"] < held["step"] + steps}
+            assert len(during) >= 2, sorted(during)
+
+    with own_live_server() as server:
+        run(body(server))
