@@ -82,6 +82,7 @@ class CommandHandling:
     _factory: Callable[[TwinConfig, int], Twin]
     _publisher: Publisher
     _frame_period: float
+    _requester: "asyncio.Future[Any] | None"
 
     # Provided by the loop.
     async def _build(self, config: TwinConfig, seed: int) -> dict[str, Twin]:
@@ -128,6 +129,13 @@ class CommandHandling:
 
     def faults_info(self) -> FaultsInfo:
         raise NotImplementedError
+
+    def _refuse_if_abandoned(self) -> None:
+        """Refuse to install what was built for a requester that gave up waiting
+        (command_timeout_s): the command is cancelled, as its answer said, and nothing changes."""
+        requester = self._requester
+        if requester is not None and requester.done():
+            raise ApiError(503, "the command was cancelled: it took too long; nothing changed")
 
     async def _streaming_while(self, work: Awaitable[T]) -> T:
         """Await ``work`` (done in a worker thread) with the frames flowing meanwhile, at the
@@ -290,6 +298,7 @@ class CommandHandling:
             raise ApiError(
                 422, f"the twin cannot run this mode: {type(exc).__name__}: {exc}"
             ) from None
+        self._refuse_if_abandoned()
         self._slots[COMPARE] = self._new_slot(COMPARE, twin)
         self._compare_mode = mode
         info = CompareInfo(

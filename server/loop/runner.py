@@ -220,10 +220,15 @@ class SimLoop(CommandHandling):
         except asyncio.QueueFull:
             raise ApiError(503, "the simulation loop is busy; try again") from None
         try:
-            return await asyncio.wait_for(future, self._wait_s(command))
+            return await asyncio.wait_for(asyncio.shield(future), self._wait_s(command))
         except TimeoutError:
-            # wait_for cancelled the future: a command not yet begun is skipped, and one whose
-            # twins are still being built installs nothing (see _install).
+            if isinstance(command, Step) and self._requester is future:
+                # Steps taken cannot be taken back: a step begun is waited for to its end
+                # (at most MAX_STEP_STEPS, in slices, with the stream going on).
+                return await future
+            # Cancelled: a command not yet begun is skipped, and one whose twins are still
+            # being built (or a compare twin still catching up) installs nothing.
+            future.cancel()
             raise ApiError(
                 503, "the simulation loop did not answer in time: the command was cancelled"
             ) from None
@@ -237,10 +242,6 @@ class SimLoop(CommandHandling):
         if isinstance(command, SetCompare):
             catch_up_steps = min(clock.t_s, self._settings.compare_max_catch_up_s) / clock.dt
             wait += CATCH_UP_MARGIN * catch_up_steps * clock.step_cost_s
-        elif isinstance(command, Step):
-            # Stepping is work asked for, done in slices with the stream going on: the
-            # request waits for it rather than being told "cancelled" while it is carried out.
-            wait += CATCH_UP_MARGIN * command.steps * clock.step_cost_s * len(self._slots)
         return wait
 
     def submit_threadsafe(self, command: Command) -> "concurrent.futures.Future[Any]":
@@ -328,10 +329,7 @@ class SimLoop(CommandHandling):
     def _install(
         self, twins: dict[str, Twin], config: TwinConfig, seed: int, path_changed: bool = False
     ) -> None:
-        if self._requester is not None and self._requester.done():
-            # The requester gave up (command_timeout_s) while the twins were being built:
-            # the command is cancelled, as its answer said, and nothing changes.
-            raise ApiError(503, "the command was cancelled: it took too long; nothing changed")
+        self._refuse_if_abandoned()
         was_fault = self.fault
         self.config = config
         self.seed = seed

@@ -16,7 +16,7 @@ import pytest
 from server.app import create_app
 from server.limits import MAX_CLIENTS, WriteRateLimitMiddleware
 from server.settings import ServerSettings
-from tests.server.conftest import local_client, wait_for
+from tests.server.conftest import local_client
 from tests.server.procs import Served, serve
 
 HEADER_TIMEOUT_S = 1.0
@@ -121,8 +121,9 @@ def test_connections_past_the_cap_get_503(limited: Served) -> None:
 
 def test_writes_over_a_clients_bucket_are_refused_and_change_nothing() -> None:
     """Writes past the burst get a 429 with Retry-After before anything is read or changed;
-    reads are not throttled; the bucket fills again at the configured rate."""
-    settings = ServerSettings(log_level="warning", rest_write_rate_hz=2.0, rest_write_burst=3)
+    reads are not throttled. (The bucket's refill is checked on a clock of the test's own,
+    below: here a token every 100 s keeps a slow machine from refilling it meanwhile.)"""
+    settings = ServerSettings(log_level="warning", rest_write_rate_hz=0.01, rest_write_burst=3)
     with local_client(create_app(settings)) as client:
         answers = [client.post("/api/sim/pause").status_code for _ in range(3)]
         assert answers == [200, 200, 200]
@@ -135,11 +136,7 @@ def test_writes_over_a_clients_bucket_are_refused_and_change_nothing() -> None:
         assert "nothing changed" in body["detail"]
         assert client.get("/api/mode").json() == before  # reads go on; nothing changed
         assert all(client.get("/api/sim").status_code == 200 for _ in range(20))
-        wait_for(
-            lambda: client.put("/api/mode", json={"mode": "conventional"}).status_code == 200,
-            what="the bucket to fill again",
-        )
-        assert client.get("/api/mode").json()["name"] == "conventional"
+        assert client.delete("/api/compare").status_code == 429  # every write method
 
 
 def test_each_client_address_has_its_own_bucket() -> None:

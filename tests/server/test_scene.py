@@ -47,12 +47,14 @@ from server.schemas import (
     Headings,
     ModeInfo,
     NailFrame,
+    Navigation,
     TelemetryFrame,
     Wheels,
 )
 from twin import (
     FilterState,
     Layout,
+    LineStatus,
     Metrics,
     NailEvent,
     Pose,
@@ -220,6 +222,17 @@ def frame(
             max_heading_error_rad=0.01,
             laps=2,
             distance_m=3.5,
+        ),
+        navigation=Navigation(
+            line=LineStatus(
+                state="locked",
+                missed_in_row=0,
+                cross_sigma_m=0.004,
+                since_t_s=0.0,
+                response="none",
+                window_open=False,
+            ),
+            stalled=False,
         ),
     )
 
