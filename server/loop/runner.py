@@ -27,7 +27,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from server.commands import Command, SetCompare
+from server.commands import Command, SetCompare, Step
 from server.errors import ApiError
 from server.events import EventLog
 from server.hub import Hub
@@ -220,10 +220,15 @@ class SimLoop(CommandHandling):
         except asyncio.QueueFull:
             raise ApiError(503, "the simulation loop is busy; try again") from None
         try:
-            return await asyncio.wait_for(future, self._wait_s(command))
+            return await asyncio.wait_for(asyncio.shield(future), self._wait_s(command))
         except TimeoutError:
-            # wait_for cancelled the future: a command not yet begun is skipped, and one whose
-            # twins are still being built installs nothing (see _install).
+            if isinstance(command, Step) and self._requester is future:
+                # Steps taken cannot be taken back: a step begun is waited for to its end
+                # (at most MAX_STEP_STEPS, in slices, with the stream going on).
+                return await future
+            # Cancelled: a command not yet begun is skipped, and one whose twins are still
+            # being built (or a compare twin still catching up) installs nothing.
+            future.cancel()
             raise ApiError(
                 503, "the simulation loop did not answer in time: the command was cancelled"
             ) from None
@@ -233,8 +238,8 @@ class SimLoop(CommandHandling):
         twin the time its catching up may take (at the measured step cost, with a margin for
         a busy machine)."""
         wait = self._settings.command_timeout_s
+        clock = self._sim_clock
         if isinstance(command, SetCompare):
-            clock = self._sim_clock
             catch_up_steps = min(clock.t_s, self._settings.compare_max_catch_up_s) / clock.dt
             wait += CATCH_UP_MARGIN * catch_up_steps * clock.step_cost_s
         return wait
@@ -312,7 +317,7 @@ class SimLoop(CommandHandling):
         # A new twin is not yet shared with anyone, so it may be built in a worker thread; the
         # event loop goes on serving sockets meanwhile.
         return {
-            name: await asyncio.to_thread(self._factory, twin_config, seed)
+            name: await self._streaming_while(asyncio.to_thread(self._factory, twin_config, seed))
             for name, twin_config in self._twin_configs(config).items()
         }
 
@@ -324,10 +329,7 @@ class SimLoop(CommandHandling):
     def _install(
         self, twins: dict[str, Twin], config: TwinConfig, seed: int, path_changed: bool = False
     ) -> None:
-        if self._requester is not None and self._requester.done():
-            # The requester gave up (command_timeout_s) while the twins were being built:
-            # the command is cancelled, as its answer said, and nothing changes.
-            raise ApiError(503, "the command was cancelled: it took too long; nothing changed")
+        self._refuse_if_abandoned()
         was_fault = self.fault
         self.config = config
         self.seed = seed
@@ -394,6 +396,10 @@ class SimLoop(CommandHandling):
         if self.fault is None and not self.paused:
             await self._catch_up(now)
         self._sim_clock.measure_rate(now)
+        self._publish_if_due(now)
+
+    def _publish_if_due(self, now: float) -> None:
+        """Publish every twin's frame if the stream's period has come round."""
         if now >= self._next_frame:
             self._publish_all()
             self._next_frame += self._frame_period
