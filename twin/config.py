@@ -28,9 +28,8 @@ the vehicle's (:class:`twin.metrics.MeasuringInstrument`).
   bias and scale-factor error learnt at the fixes;
 - ``paper``: only what the paper describes: eqs. 2–9 as printed (H = [1, 0]), with Q and R
   derived from the sensors' specifications (:func:`twin.heading_filter.paper_noise`, derivation
-  in that module), the lateral nail correction (eqs. 11–12) and the fuzzy PID, and no stop
-  for a lost guide line: the paper describes none, so its vehicle drives on while the line
-  state says "lost" (:data:`PAPER_PROFILE`).
+  in that module), the lateral nail correction (eqs. 11–12) and the fuzzy PID
+  (:data:`PAPER_PROFILE`).
 
 Both choose *defaults*: a budget's or profile's values lie beneath what is given, field by
 field, so ``TwinConfig(budget="ideal", nails={"spacing_m": 2.0})`` is the ideal budget with
@@ -172,9 +171,6 @@ def _paper_profile() -> dict[str, dict[str, Any]]:
             "r_gyro_angle_rad2": noise.r_gyro_angle_rad2,
         },
         "nails": {"heading_fix": False, "drift_learning_gain": 0.0, "learn_scale_factor": False},
-        # The paper describes no response to a lost guide line: its vehicle drives on. The
-        # line state still says "lost" (never silently); the vehicle does not stop for it.
-        "nail_navigation": {"on_lost": "continue"},
     }
 
 
