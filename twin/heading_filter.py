@@ -133,9 +133,12 @@ class HeadingFilter:
         kf.P = np.diag([config.p0_heading_rad2, config.p0_drift_rad2])
         kf.Q = np.diag([config.q_heading_rad2, config.q_drift_rad2])
         kf.R = np.array([[config.r_gyro_angle_rad2]])
+        # S = H·P·Hᵀ + R is 1×1: its inverse is its reciprocal, as LAPACK's solve gives it
+        # (bit for bit), without a general inverse at every step.
+        kf.inv = _reciprocal
         self.kf = kf
+        self._H = kf.H
         self._u = np.zeros((2, 1))
-        self._z = np.zeros((1, 1))
         self._heading_r = np.array([[config.r_nail_heading_rad2]])
         self.last_innovation_rad = 0.0
         self.last_innovation_var_rad2 = float(config.r_gyro_angle_rad2)
@@ -153,8 +156,8 @@ class HeadingFilter:
 
     def update_gyro(self, gyro_angle_rad: float) -> None:
         """Eqs. 7–9 with Z = the inertial unit's angle."""
-        self._z[0, 0] = gyro_angle_rad
-        self.kf.update(self._z)
+        # Z is one number (dim_z = 1): given H, filterpy takes it as is, with no reshaping.
+        self.kf.update(gyro_angle_rad, H=self._H)
         self.last_innovation_rad = float(self.kf.y[0, 0])
         self.last_innovation_var_rad2 = float(self.kf.S[0, 0])
 
@@ -210,6 +213,11 @@ class HeadingFilter:
             p_cross_rad2=p01,
             p_drift_rad2=p11,
         )
+
+
+def _reciprocal(S: np.ndarray) -> np.ndarray:
+    """The inverse of a 1×1 matrix."""
+    return 1.0 / S
 
 
 @dataclass(frozen=True, slots=True)

@@ -346,6 +346,8 @@ class NailNavigation:
         self._nav = navigation
         self._nail_map = nail_map
         self._bar = bar
+        # The bar is told the nail in reach only when nails differ from the configured one.
+        self._nails_vary = nail_map.varies
         self._read_noise = read_noise
         self._calibration = calibration
         self._detector = NailDetector.from_config(magnets)
@@ -523,13 +525,16 @@ class NailNavigation:
         odometer_m: float,
     ) -> None:
         """Read the bar at the true pose; at the end of a pass, weigh it and fix ``estimate``."""
-        near, nearest_lateral = self._nails_under_bar(truth)
+        near, nearest_lateral, under = self._nails_under_bar(truth)
         detector = self._detector
         if not near:
             finished = detector.flush()
             if finished is not None:
                 self._on_pass(finished, t, estimate)
             return
+        if self._nails_vary:
+            # The bar sees the strength and the floor's height of the nail nearest to it.
+            self._bar.over_nail(*self._nail_map.nail_properties(under))
         noise = self._read_noise
         reading = self._bar.read_near(near, noise.next(), noise.next())
         self._stamp += 1
@@ -577,9 +582,12 @@ class NailNavigation:
 
     # --------------------------------------------------------------------- the reading
 
-    def _nails_under_bar(self, truth: VehicleTruth) -> tuple[list[tuple[float, float]], float]:
+    def _nails_under_bar(
+        self, truth: VehicleTruth
+    ) -> tuple[list[tuple[float, float]], float, int]:
         """The nails within the bar's reach at the true pose, as (along, lateral) in the bar
-        frame, and the lateral offset of the nearest (NaN without any), m."""
+        frame, the lateral offset of the nearest (NaN without any), m, and the index of the
+        nearest by :meth:`~twin.nails.NailMap.nail_under` (−1 without any)."""
         c = math.cos(truth.yaw)
         s = math.sin(truth.yaw)
         bar_x = truth.x + self._bar_offset * c
@@ -591,6 +599,8 @@ class NailNavigation:
         near: list[tuple[float, float]] = []
         nearest_d2 = math.inf
         nearest_lateral = math.nan
+        under = -1
+        under_d2 = reach2
         for index in nail_map.near_true(bar_x, bar_y):
             nx, ny = nail_map.true_position(index)
             dx = nx - bar_x
@@ -601,7 +611,9 @@ class NailNavigation:
                 near.append((c * dx + s * dy, lateral))
                 if d2 < nearest_d2:
                     nearest_d2, nearest_lateral = d2, lateral
-        return near, nearest_lateral
+                if d2 <= under_d2:
+                    under, under_d2 = index, d2
+        return near, nearest_lateral, under
 
     def _choose_reading(self, nail_pass: NailPass) -> tuple[_BarSample, LateralReading] | None:
         """The reading of a pass to fix by: over the nail along the track, or at the bar's

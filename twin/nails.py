@@ -236,12 +236,12 @@ class NailMap:
     def __len__(self) -> int:
         return len(self._surveyed_list)
 
-    def near_true(self, x: float, y: float) -> list[int]:
+    def near_true(self, x: float, y: float) -> tuple[int, ...]:
         """Indices of the nails in the floor whose true position lies in the grid cells around
         (x, y)."""
         return _near(self._grid, x, y)
 
-    def near_surveyed(self, x: float, y: float) -> list[int]:
+    def near_surveyed(self, x: float, y: float) -> tuple[int, ...]:
         """Indices of the nails whose surveyed position lies in the grid cells around (x, y)."""
         return _near(self._surveyed_grid, x, y)
 
@@ -264,9 +264,14 @@ class NailMap:
             d2 = (nx - x) * (nx - x) + (ny - y) * (ny - y)
             if d2 <= best_d2:
                 best, best_d2 = index, d2
-        if best < 0:
+        return self.nail_properties(best)
+
+    def nail_properties(self, index: int) -> tuple[float, float]:
+        """The strength (moment scale) and the floor's height change of nail ``index``; (1, 0)
+        for none (−1)."""
+        if index < 0:
             return 1.0, 0.0
-        return self._scale_list[best], self._height_list[best]
+        return self._scale_list[index], self._height_list[index]
 
     def stations(self, path: Path) -> list[float]:
         """The station of each surveyed nail on ``path`` (of the nearest path point), m."""
@@ -281,25 +286,29 @@ class NailMap:
         return index, math.sqrt(float(d2[index]))
 
 
-def _grid(
-    points: np.ndarray, present: list[bool] | None = None
-) -> dict[tuple[int, int], list[int]]:
-    grid: dict[tuple[int, int], list[int]] = {}
+Grid = dict[tuple[int, int], tuple[int, ...]]
+
+
+def _grid(points: np.ndarray, present: list[bool] | None = None) -> Grid:
+    """For each grid cell with a point in it or beside it, the indices of the points in the
+    3×3 cells around it: the cells in rows of increasing x, each of increasing y, and each
+    cell's points in index order (so that one look-up gives them)."""
+    cells: dict[tuple[int, int], list[int]] = {}
     for index, (x, y) in enumerate(points.tolist()):
         if present is not None and not present[index]:
             continue
         key = (math.floor(x / GRID_CELL_M), math.floor(y / GRID_CELL_M))
-        grid.setdefault(key, []).append(index)
+        cells.setdefault(key, []).append(index)
+    around = {(cx + i, cy + j) for cx, cy in cells for i in (-1, 0, 1) for j in (-1, 0, 1)}
+    grid: Grid = {}
+    for cx, cy in around:
+        found: list[int] = []
+        for i in (cx - 1, cx, cx + 1):
+            for j in (cy - 1, cy, cy + 1):
+                found.extend(cells.get((i, j), ()))
+        grid[cx, cy] = tuple(found)
     return grid
 
 
-def _near(grid: dict[tuple[int, int], list[int]], x: float, y: float) -> list[int]:
-    cx = math.floor(x / GRID_CELL_M)
-    cy = math.floor(y / GRID_CELL_M)
-    found: list[int] = []
-    for i in (cx - 1, cx, cx + 1):
-        for j in (cy - 1, cy, cy + 1):
-            cell = grid.get((i, j))
-            if cell:
-                found.extend(cell)
-    return found
+def _near(grid: Grid, x: float, y: float) -> tuple[int, ...]:
+    return grid.get((math.floor(x / GRID_CELL_M), math.floor(y / GRID_CELL_M)), ())

@@ -115,10 +115,6 @@ class Twin:
             gens["floor_height"],
         )
         bar = SensorBar(cfg.magnets, gens["magnet_offsets"], NormalStream(gens["bar_drive_noise"]))
-        # The bar is told the nail in reach only when nails differ from the configured one.
-        self._bar = bar if self.nail_map.varies else None
-        self._bar_offset = cfg.magnets.bar_forward_offset_m
-        self._bar_reach = cfg.magnets.active_window_m
         read_noise = NormalStream(gens["magnet_read"])
         self.calibration = calibrate(bar, cfg.magnets, gens["magnet_calibration"])
         self._nails = NailNavigation(
@@ -248,17 +244,6 @@ class Twin:
         self._gyro_angle_at_nav = angle
         nails.step(ds, self._nav_dt, gyro_turn, yaw_before)
         if self._mode.nail_correction:
-            bar = self._bar
-            if bar is not None:
-                # The strength and the floor's height of the nail under the true bar.
-                a = self._bar_offset
-                bar.over_nail(
-                    *self.nail_map.nail_under(
-                        truth.x + a * math.cos(truth.yaw),
-                        truth.y + a * math.sin(truth.yaw),
-                        self._bar_reach,
-                    )
-                )
             nav_dt = self._nav_dt
             nails.turn_step(estimate, ds, dyaw, gyro_turn, drift_rate * nav_dt, nav_dt)
             nails.update(t, truth, estimate, odometry.odometer_m)
