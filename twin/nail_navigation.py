@@ -582,9 +582,7 @@ class NailNavigation:
 
     # --------------------------------------------------------------------- the reading
 
-    def _nails_under_bar(
-        self, truth: VehicleTruth
-    ) -> tuple[list[tuple[float, float]], float, int]:
+    def _nails_under_bar(self, truth: VehicleTruth) -> tuple[list[tuple[float, float]], float, int]:
         """The nails within the bar's reach at the true pose, as (along, lateral) in the bar
         frame, the lateral offset of the nearest (NaN without any), m, and the index of the
         nearest by :meth:`~twin.nails.NailMap.nail_under` (−1 without any)."""
