@@ -37,9 +37,12 @@ so the tuned loop starts more softly: overshoot and settling time drop, rise tim
 import math
 from typing import Literal
 
+import numpy as np
 from pydantic import Field, field_validator
 
+from twin import kernels
 from twin.frozen import FrozenModel
+from twin.kernels import FloatArray
 from twin.motor import MotorConfig
 
 LABELS: tuple[str, ...] = ("NB", "NM", "NS", "ZO", "PS", "PM", "PB")
@@ -266,24 +269,10 @@ def _gains_at(config: SpeedControllerConfig, dt: float) -> tuple[float, float, f
 
 
 class FuzzyTuner:
-    """Fuzzy inference of (Δkp, Δki, Δkd) from (e, ec); ``tune`` is the hot path."""
+    """Fuzzy inference of (Δkp, Δki, Δkd) from (e, ec); ``tune`` is the hot path
+    (:func:`twin.kernels.fuzzy_tune`, on the constants and tables laid out there)."""
 
-    __slots__ = (
-        "_base_d",
-        "_base_i",
-        "_base_p",
-        "_h",
-        "_inv_h",
-        "_ke",
-        "_kec",
-        "_n",
-        "_scales",
-        "_slope_d",
-        "_slope_i",
-        "_slope_p",
-        "_tables",
-        "config",
-    )
+    __slots__ = ("_c", "_h", "_inv_h", "_ke", "_kec", "_n", "_tables", "config")
 
     def __init__(self, config: FuzzyConfig) -> None:
         self.config = config
@@ -293,28 +282,40 @@ class FuzzyTuner:
         self._inv_h = 3.0 / n
         self._ke = n / config.e_max_rad_s
         self._kec = n / config.ec_max_rad_s2
-        self._scales = (config.dkp_max / n, config.dki_max / n, config.dkd_max / n)
+        scales = (config.dkp_max / n, config.dki_max / n, config.dkd_max / n)
+        c = np.zeros(kernels.TUNER_PARAMS)
+        c[kernels.TUNER_N] = n
+        c[kernels.TUNER_H] = self._h
+        c[kernels.TUNER_INV_H] = self._inv_h
+        c[kernels.TUNER_KE] = self._ke
+        c[kernels.TUNER_KEC] = self._kec
+        c[kernels.TUNER_SCALE_P : kernels.TUNER_SCALE_D + 1] = scales
+        self._c: FloatArray = c
         tables = config.tables
-        self._tables = tuple(
-            tuple(_LABEL_INDEX[cell] for row in table for cell in row)
+        labels = [
+            [_LABEL_INDEX[cell] for row in table for cell in row]
             for table in (tables.kp, tables.ki, tables.kd)
-        )
+        ]
         # The output of the strongest rule, at strength s, is base + slope·(1 − s), already
         # scaled to gain units: the label's peak for an inner label, the middle of the plateau
         # [−n, −n + h·(1 − s)] for NB (and its mirror for PB).
         h = self._h
-        bases: list[tuple[float, ...]] = []
-        slopes: list[tuple[float, ...]] = []
-        for table, scale in zip(self._tables, self._scales, strict=True):
-            bases.append(tuple((-n + index * h) * scale for index in table))
-            slopes.append(
-                tuple(
+        rows: list[list[float]] = []
+        for table, scale in zip(labels, scales, strict=True):
+            rows.append([(-n + index * h) * scale for index in table])
+            rows.append(
+                [
                     (0.5 * h if index == 0 else -0.5 * h if index == 6 else 0.0) * scale
                     for index in table
-                )
+                ]
             )
-        self._base_p, self._base_i, self._base_d = bases
-        self._slope_p, self._slope_i, self._slope_d = slopes
+        rows += [[float(index) for index in table] for table in labels]
+        self._tables: FloatArray = np.array(rows)
+
+    def _keep_in(self, params: FloatArray) -> None:
+        """Keep the constants in this array from now on (a drive's own)."""
+        params[:] = self._c
+        self._c = params
 
     @property
     def input_gains(self) -> tuple[float, float]:
@@ -332,87 +333,20 @@ class FuzzyTuner:
         return (mu[0], mu[1], mu[2], mu[3], mu[4], mu[5], mu[6])
 
     def tune(self, e: float, ec: float) -> tuple[float, float, float]:
-        """(Δkp, Δki, Δkd) for error ``e`` (rad/s) and its rate ``ec`` (rad/s²)."""
-        n = self._n
-        x = e * self._ke
-        if x > n:
-            x = n
-        elif x < -n:
-            x = -n
-        y = ec * self._kec
-        if y > n:
-            y = n
-        elif y < -n:
-            y = -n
-        p = (x + n) * self._inv_h
-        i = int(p)
-        if i > 5:
-            i = 5
-        f = p - i
-        q = (y + n) * self._inv_h
-        j = int(q)
-        if j > 5:
-            j = 5
-        g = q - j
-        if f == 0.5 or g == 0.5:
-            return self._tune_tie(i, f, j, g)
-        # The strongest rule is at the nearest peaks; its strength is min of the two memberships.
-        if f > 0.5:
-            i += 1
-        else:
-            f = 1.0 - f
-        if g > 0.5:
-            j += 1
-        else:
-            g = 1.0 - g
-        t = 1.0 - (f if f < g else g)
-        cell = 7 * i + j
-        return (
-            self._base_p[cell] + self._slope_p[cell] * t,
-            self._base_i[cell] + self._slope_i[cell] * t,
-            self._base_d[cell] + self._slope_d[cell] * t,
-        )
+        """(Δkp, Δki, Δkd) for error ``e`` (rad/s) and its rate ``ec`` (rad/s²).
 
-    def _tune_tie(self, i: int, f: float, j: int, g: float) -> tuple[float, float, float]:
-        """The general case (rare: an input exactly midway between two peaks).
-
-        Fire the four rules, take each output label's strength as the max over its rules, and
-        return the mean of maximum: the centroid of the union of the plateaus of the labels at
-        the top strength.
+        The strongest rule is the one at the nearest peaks, its strength the min of the two
+        memberships; an input exactly midway between two peaks fires four rules, and the
+        result is the mean of maximum (the centroid of the union of the plateaus of the labels
+        at the top strength).
         """
-        rules = (
-            (7 * i + j, min(1.0 - f, 1.0 - g)),
-            (7 * i + j + 1, min(1.0 - f, g)),
-            (7 * i + 7 + j, min(f, 1.0 - g)),
-            (7 * i + 7 + j + 1, min(f, g)),
-        )
-        top = max(weight for _, weight in rules)
-        n = self._n
-        h = self._h
-        result = []
-        for table, scale in zip(self._tables, self._scales, strict=True):
-            labels = sorted({table[cell] for cell, weight in rules if weight == top})
-            half = h * (1.0 - top)
-            intervals = [
-                (max(-n + index * h - half, -n), min(-n + index * h + half, n)) for index in labels
-            ]
-            merged: list[list[float]] = []
-            for lo, hi in intervals:
-                if merged and lo <= merged[-1][1]:
-                    merged[-1][1] = max(merged[-1][1], hi)
-                else:
-                    merged.append([lo, hi])
-            length = sum(hi - lo for lo, hi in merged)
-            if length > 0.0:
-                centre = sum((hi * hi - lo * lo) * 0.5 for lo, hi in merged) / length
-            else:
-                centre = sum(lo for lo, _ in merged) / len(merged)
-            result.append(centre * scale)
-        return (result[0], result[1], result[2])
+        dkp, dki, dkd = kernels.fuzzy_tune(self._c, self._tables, float(e), float(ec))
+        return float(dkp), float(dki), float(dkd)
 
 
 class IncrementalPid:
-    """The incremental PID of eq. 10 with output limits; ``update`` is the hot path.
+    """The incremental PID of eq. 10 with output limits; ``update`` is the hot path
+    (:func:`twin.kernels.pid_update`, on the state laid out there).
 
     The plain controller runs with the configuration's base gains (rescaled if ``dt`` differs
     from ``config.sample_period_s``). Gains are plain attributes ``kp``, ``ki``, ``kd``
@@ -420,33 +354,62 @@ class IncrementalPid:
     form changes gain without a bump.
     """
 
-    __slots__ = ("_e1", "_e2", "_u", "_u_max", "config", "dt", "kd", "ki", "kp")
+    __slots__ = ("_c", "_x", "config", "dt")
+
+    _STATE = kernels.PID_STATE
+    _PARAMS = kernels.PID_PARAMS
 
     def __init__(self, config: SpeedControllerConfig, dt: float) -> None:
         if not (math.isfinite(dt) and dt > 0.0):
             raise ValueError("dt must be finite and > 0")
         self.config = config
         self.dt = float(dt)
-        kp, ki, kd = _gains_at(config, self.dt)
-        self.kp = kp
-        self.ki = ki
-        self.kd = kd
-        self._u_max = float(config.output_limit_v)
-        self._e1 = 0.0
-        self._e2 = 0.0
-        self._u = 0.0
+        self._x: FloatArray = np.zeros(self._STATE)
+        self._c: FloatArray = np.zeros(self._PARAMS)
+        self._c[kernels.PID_LIMIT] = float(config.output_limit_v)
+        self.set_gains(*_gains_at(config, self.dt))
+
+    def _keep_in(self, state: FloatArray, params: FloatArray) -> None:
+        """Keep the state and the constants in these arrays from now on (a drive's own)."""
+        state[:] = self._x
+        params[:] = self._c
+        self._x = state
+        self._c = params
+
+    @property
+    def kp(self) -> float:
+        return float(self._x[kernels.PID_KP])
+
+    @kp.setter
+    def kp(self, value: float) -> None:
+        self._x[kernels.PID_KP] = value
+
+    @property
+    def ki(self) -> float:
+        return float(self._x[kernels.PID_KI])
+
+    @ki.setter
+    def ki(self, value: float) -> None:
+        self._x[kernels.PID_KI] = value
+
+    @property
+    def kd(self) -> float:
+        return float(self._x[kernels.PID_KD])
+
+    @kd.setter
+    def kd(self, value: float) -> None:
+        self._x[kernels.PID_KD] = value
 
     def reset(self) -> None:
         """Zero output, zero error history (as at rest with the set point met)."""
-        self._e1 = 0.0
-        self._e2 = 0.0
-        self._u = 0.0
+        self._x[kernels.PID_E1] = 0.0
+        self._x[kernels.PID_E2] = 0.0
+        self._x[kernels.PID_U] = 0.0
 
     def take_over(self, other: "IncrementalPid") -> None:
         """Continue from ``other``'s output and error history (a bumpless change of controller)."""
-        self._u = other._u
-        self._e1 = other._e1
-        self._e2 = other._e2
+        for index in (kernels.PID_U, kernels.PID_E1, kernels.PID_E2):
+            self._x[index] = other._x[index]
 
     def set_gains(self, kp: float, ki: float, kd: float) -> None:
         """Change the gains from the next update on."""
@@ -462,33 +425,18 @@ class IncrementalPid:
     @property
     def output(self) -> float:
         """The last (clamped) output u(k), V."""
-        return self._u
+        return float(self._x[kernels.PID_U])
 
     def update(self, setpoint: float, measurement: float) -> float:
-        """One controller sample: the new output u(k), V."""
-        return self._step(setpoint - measurement)
+        """One controller sample: the new output u(k), V.
 
-    def _step(self, e: float) -> float:
-        e1 = self._e1
-        p = self.kp * (e - e1)
-        i = self.ki * e
-        d = self.kd * (e - 2.0 * e1 + self._e2)
-        u = self._u + p + i + d
-        # Anti-windup: in the incremental form the controller's only memory of its integral is
-        # u(k−1). Carrying the clamped value means the integral stops growing while the output
-        # sits at the limit, and the first increment of the other sign leaves the limit at once;
-        # carrying the unclamped sum would keep accumulating error (windup) and hold the output
-        # at the limit long after the error has changed sign.
-        if u > self._u_max:
-            u = self._u_max
-        elif u < -self._u_max:
-            u = -self._u_max
-        elif u != u:
-            raise ValueError("PID output is NaN")
-        self._e2 = e1
-        self._e1 = e
-        self._u = u
-        return u
+        Anti-windup: in the incremental form the controller's only memory of its integral is
+        u(k−1). Carrying the clamped value means the integral stops growing while the output
+        sits at the limit, and the first increment of the other sign leaves the limit at once;
+        carrying the unclamped sum would keep accumulating error (windup) and hold the output
+        at the limit long after the error has changed sign.
+        """
+        return float(kernels.pid_update(self._x, self._c, float(setpoint), float(measurement)))
 
 
 class FuzzyPid(IncrementalPid):
@@ -496,13 +444,18 @@ class FuzzyPid(IncrementalPid):
 
     ``kp``, ``ki``, ``kd`` (and ``gains``) are the gains in use, overwritten at each tuning;
     ``base_gains`` are the ones tuned around (``config.base_gains`` at the controller's dt).
+    (:func:`twin.kernels.fuzzy_pid_update`.)
     """
 
-    __slots__ = ("_count", "_inv_dt", "_kd0", "_ki0", "_kp0", "_period", "tuner")
+    __slots__ = ("tuner",)
+
+    _STATE = kernels.FUZZY_PID_STATE
+    _PARAMS = kernels.FUZZY_PID_PARAMS
 
     def __init__(self, config: SpeedControllerConfig, dt: float) -> None:
         super().__init__(config, dt)
-        self._kp0, self._ki0, self._kd0 = self.kp, self.ki, self.kd
+        c = self._c
+        c[kernels.FUZZY_KP0], c[kernels.FUZZY_KI0], c[kernels.FUZZY_KD0] = self.gains
         fuzzy = config.fuzzy
         ratio = self.dt / config.sample_period_s
         if ratio != 1.0:
@@ -510,43 +463,34 @@ class FuzzyPid(IncrementalPid):
                 update={"dki_max": fuzzy.dki_max * ratio, "dkd_max": fuzzy.dkd_max / ratio}
             )
         self.tuner = FuzzyTuner(fuzzy)
-        self._inv_dt = 1.0 / self.dt
-        self._period = fuzzy.tuning_period
-        self._count = 0
+        c[kernels.FUZZY_INV_DT] = 1.0 / self.dt
+        c[kernels.FUZZY_PERIOD] = fuzzy.tuning_period
 
     def reset(self) -> None:
         """Zero output and history; gains back to the base gains."""
         super().reset()
-        self.kp = self._kp0
-        self.ki = self._ki0
-        self.kd = self._kd0
-        self._count = 0
+        self.set_gains(*self.base_gains)
+        self._x[kernels.PID_COUNT] = 0.0
 
     @property
     def base_gains(self) -> tuple[float, float, float]:
         """The gains tuned around (kp0, ki0, kd0), per sample of this controller's dt."""
-        return self._kp0, self._ki0, self._kd0
+        c = self._c
+        return float(c[kernels.FUZZY_KP0]), float(c[kernels.FUZZY_KI0]), float(c[kernels.FUZZY_KD0])
 
     def take_over(self, other: IncrementalPid) -> None:
         """Continue from ``other``'s output and history; re-tune on the next update."""
         super().take_over(other)
-        self._count = 0
+        self._x[kernels.PID_COUNT] = 0.0
 
     def update(self, setpoint: float, measurement: float) -> float:
         """Tune the gains (every ``tuning_period`` samples), then one PID sample."""
-        e = setpoint - measurement
-        count = self._count - 1
-        if count <= 0:
-            count = self._period
-            dkp, dki, dkd = self.tuner.tune(e, (e - self._e1) * self._inv_dt)
-            kp = self._kp0 + dkp
-            ki = self._ki0 + dki
-            kd = self._kd0 + dkd
-            self.kp = kp if kp > 0.0 else 0.0
-            self.ki = ki if ki > 0.0 else 0.0
-            self.kd = kd if kd > 0.0 else 0.0
-        self._count = count
-        return self._step(e)
+        tuner = self.tuner
+        return float(
+            kernels.fuzzy_pid_update(
+                self._x, self._c, tuner._c, tuner._tables, float(setpoint), float(measurement)
+            )
+        )
 
 
 BENCH_TARGET_MOTOR_RPM = 1000.0

@@ -1,4 +1,5 @@
-"""One drive wheel's chain: speed controller → DC motor and gearbox → wheel angle → encoder.
+"""One drive wheel's chain: speed controller → DC motor and gearbox → wheel angle → encoder;
+and the drive train, both wheels and the vehicle they move, run many base steps at a time.
 
 Every base step dt the wheel-speed loop runs the incremental PID of eq. 10 (plain, or with its
 gains tuned by the fuzzy controller) on the error between the set point and the encoder's
@@ -9,33 +10,31 @@ motor shaft, counts it; the wheel turns with it, less the gearbox's backlash
 (:class:`~twin.motor.Backlash`) when there is any. Both
 controllers are kept; a change of mode hands the output and error history over, so the switch
 is bumpless.
+
+A wheel keeps its own state, and that of its motor, controllers and backlash, in one array
+(and its constants in another), laid out in :mod:`twin.kernels`: :func:`~twin.kernels.wheel_step`
+steps it, and :class:`DriveTrain` steps both wheels and the vehicle's true motion
+(:class:`~twin.vehicle.VehicleTruth`) for many base steps in one compiled call
+(:func:`~twin.kernels.drive_steps`).
 """
 
 import math
 
+import numpy as np
+
+from twin import kernels
 from twin.control import FuzzyPid, IncrementalPid, SpeedControllerConfig
+from twin.kernels import FloatArray
 from twin.motor import Backlash, DcMotor, MotorConfig
 from twin.sensors import Encoder, EncoderConfig
 from twin.snapshot import WheelState
+from twin.vehicle import VehicleTruth
 
 
 class WheelDrive:
     """A drive wheel with its motor, encoder and speed loop; ``setpoint_rad_s`` is its input."""
 
-    __slots__ = (
-        "_dt",
-        "_fuzzy",
-        "_plain",
-        "_play",
-        "angle_rad",
-        "controller",
-        "encoder",
-        "measured_rad_s",
-        "motor",
-        "output_angle_rad",
-        "setpoint_rad_s",
-        "voltage_v",
-    )
+    __slots__ = ("_fuzzy", "_p", "_plain", "_play", "_s", "encoder", "motor")
 
     def __init__(
         self,
@@ -45,51 +44,96 @@ class WheelDrive:
         speed_control: SpeedControllerConfig,
         dt: float,
     ) -> None:
-        self._dt = dt
+        s: FloatArray = np.zeros(kernels.WHEEL_STATE)
+        p: FloatArray = np.zeros(kernels.WHEEL_PARAMS)
+        p[kernels.WHEEL_DT] = dt
         self.motor = DcMotor(motor, load_inertia_kgm2, dt)
+        self.motor._keep_in(
+            s[kernels.WHEEL_MOTOR : kernels.WHEEL_MOTOR + kernels.MOTOR_STATE],
+            p[kernels.WHEEL_P_MOTOR : kernels.WHEEL_P_MOTOR + kernels.MOTOR_PARAMS],
+        )
         self.encoder = Encoder(encoder, dt)
+        self.encoder._keep_in(
+            p[kernels.WHEEL_P_ENCODER : kernels.WHEEL_P_ENCODER + kernels.ENCODER_PARAMS]
+        )
         self._plain = IncrementalPid(speed_control, dt)
+        self._plain._keep_in(
+            s[kernels.WHEEL_PLAIN : kernels.WHEEL_PLAIN + kernels.PID_STATE],
+            p[kernels.WHEEL_P_PLAIN : kernels.WHEEL_P_PLAIN + kernels.PID_PARAMS],
+        )
         self._fuzzy = FuzzyPid(speed_control, dt)
-        self.controller: IncrementalPid = self._plain
-        #: The true wheel angle since the reset, rad.
-        self.angle_rad = 0.0
-        #: The gearbox output's angle since the reset (what the encoder counts), rad.
-        self.output_angle_rad = 0.0
+        self._fuzzy._keep_in(
+            s[kernels.WHEEL_FUZZY_PID : kernels.WHEEL_FUZZY_PID + kernels.FUZZY_PID_STATE],
+            p[kernels.WHEEL_P_FUZZY_PID : kernels.WHEEL_P_FUZZY_PID + kernels.FUZZY_PID_PARAMS],
+        )
+        self._fuzzy.tuner._keep_in(
+            p[kernels.WHEEL_P_TUNER : kernels.WHEEL_P_TUNER + kernels.TUNER_PARAMS]
+        )
         backlash = motor.backlash_deg * math.pi / 180.0
-        self._play = Backlash(backlash) if backlash > 0.0 else None
-        self.setpoint_rad_s = 0.0
-        #: The encoder's windowed speed, the loop's feedback, rad/s.
-        self.measured_rad_s = 0.0
-        self.voltage_v = 0.0
+        self._play: Backlash | None = None
+        if backlash > 0.0:
+            self._play = Backlash(backlash)
+            self._play._keep_in(
+                s[kernels.WHEEL_BACKLASH : kernels.WHEEL_BACKLASH + kernels.BACKLASH_STATE],
+                p[kernels.WHEEL_P_BACKLASH : kernels.WHEEL_P_BACKLASH + kernels.BACKLASH_PARAMS],
+            )
+            p[kernels.WHEEL_HAS_BACKLASH] = 1.0
+        self._s = s
+        self._p = p
+
+    @property
+    def controller(self) -> IncrementalPid:
+        """The speed controller in use: the fuzzy-tuned one or the plain one."""
+        return self._fuzzy if self._s[kernels.WHEEL_FUZZY] else self._plain
+
+    @property
+    def setpoint_rad_s(self) -> float:
+        """The wheel speed asked for, rad/s."""
+        return float(self._s[kernels.WHEEL_SETPOINT])
+
+    @setpoint_rad_s.setter
+    def setpoint_rad_s(self, value: float) -> None:
+        self._s[kernels.WHEEL_SETPOINT] = value
+
+    @property
+    def angle_rad(self) -> float:
+        """The true wheel angle since the reset, rad."""
+        return float(self._s[kernels.WHEEL_ANGLE])
+
+    @property
+    def output_angle_rad(self) -> float:
+        """The gearbox output's angle since the reset (what the encoder counts), rad."""
+        return float(self._s[kernels.WHEEL_OUTPUT_ANGLE])
+
+    @property
+    def measured_rad_s(self) -> float:
+        """The encoder's windowed speed, the loop's feedback, rad/s."""
+        return float(self._s[kernels.WHEEL_MEASURED])
+
+    @property
+    def voltage_v(self) -> float:
+        """The voltage the speed loop asked for at the last step, V."""
+        return float(self._s[kernels.WHEEL_VOLTAGE])
 
     def use_fuzzy(self, fuzzy: bool) -> None:
         """Run the fuzzy-tuned controller (or the plain one), continuing from the other."""
         if fuzzy:
-            self.controller = self._fuzzy
             self._fuzzy.take_over(self._plain)
         else:
-            self.controller = self._plain
             self._plain.take_over(self._fuzzy)
+        self._s[kernels.WHEEL_FUZZY] = 1.0 if fuzzy else 0.0
 
     def step(self) -> float:
         """One base step of the loop and the motor; the wheel's turn over it, rad."""
-        voltage = self.controller.update(self.setpoint_rad_s, self.measured_rad_s)
-        self.voltage_v = voltage
-        motor = self.motor
-        speed_before = motor.wheel_speed_rad_s
-        speed_after = motor.step(voltage)
-        turn = 0.5 * (speed_before + speed_after) * self._dt
-        play = self._play
-        if play is None:
-            self.angle_rad += turn
-            self.output_angle_rad = self.angle_rad
-            self.measured_rad_s = self.encoder.sample(self.angle_rad)
-            return turn
-        self.output_angle_rad += turn
-        self.measured_rad_s = self.encoder.sample(self.output_angle_rad)
-        turn = play.wheel_turn(turn)
-        self.angle_rad += turn
-        return turn
+        return float(kernels.wheel_step(self._s, self._p, self.encoder._n, self._tables))
+
+    @property
+    def _tables(self) -> FloatArray:
+        return self._fuzzy.tuner._tables
+
+    def _arrays(self) -> tuple[FloatArray, FloatArray, kernels.IntArray, FloatArray]:
+        """What :func:`~twin.kernels.drive_steps` steps of this wheel."""
+        return self._s, self._p, self.encoder._n, self._tables
 
     def state(self) -> WheelState:
         """What the snapshot shows of this wheel."""
@@ -105,3 +149,38 @@ class WheelDrive:
             ki,
             kd,
         )
+
+
+class DriveTrain:
+    """Both drive wheels and the vehicle's true motion, stepped together: per base step the
+    left wheel, the right wheel, then the vehicle moved by their turns (each wheel's slip the
+    next draw of its own stream)."""
+
+    __slots__ = ("_truth", "_wheels", "left", "right", "truth")
+
+    def __init__(self, left: WheelDrive, right: WheelDrive, truth: VehicleTruth) -> None:
+        self.left = left
+        self.right = right
+        self.truth = truth
+        self._wheels = (*left._arrays(), *right._arrays())
+        self._truth = truth._arrays()
+
+    def run(self, steps: int) -> None:
+        """Advance ``steps`` base steps."""
+        slip_left, slip_right = self.truth.slip_streams
+        while steps > 0:
+            left, left_index = slip_left.take_block()
+            right, right_index = slip_right.take_block()
+            count = min(steps, left.size - left_index, right.size - right_index)
+            kernels.drive_steps(
+                count,
+                *self._wheels,
+                *self._truth,
+                left,
+                left_index,
+                right,
+                right_index,
+            )
+            slip_left.skip(count)
+            slip_right.skip(count)
+            steps -= count

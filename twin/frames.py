@@ -28,6 +28,8 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from twin import kernels
+
 FloatArray = NDArray[np.float64]
 
 TWO_PI = 2.0 * math.pi
@@ -72,9 +74,13 @@ def odometry_increments(
 ) -> tuple[float, float]:
     """Eq. 1 in the twin's frame: the midpoint's travel d = (L1 + L2)/2 and Δyaw = (L2 − L1)/D.
 
-    Δyaw is −Δθ of :func:`paper_heading_change`, bit for bit.
+    Δyaw is −Δθ of :func:`paper_heading_change`, bit for bit. (Compiled, for the vehicle's true
+    motion at every base step: :func:`twin.kernels.odometry_increments`.)
     """
-    return 0.5 * (left_travel_m + right_travel_m), (right_travel_m - left_travel_m) / track_m
+    ds, dyaw = kernels.odometry_increments(
+        float(left_travel_m), float(right_travel_m), float(track_m)
+    )
+    return float(ds), float(dyaw)
 
 
 def paper_dead_reckoning_step(

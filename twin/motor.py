@@ -32,7 +32,9 @@ import numpy as np
 import scipy.linalg
 from pydantic import Field
 
+from twin import kernels
 from twin.frozen import FrozenModel
+from twin.kernels import FloatArray
 
 
 class MotorConfig(FrozenModel):
@@ -134,31 +136,11 @@ def zoh_matrices(
 class DcMotor:
     """One drive wheel's motor, advanced by ``step(voltage)`` every ``dt`` seconds.
 
-    The hot path is plain float arithmetic on the precomputed ZOH coefficients.
+    Its state and the precomputed ZOH coefficients are small arrays (laid out in
+    :mod:`twin.kernels`, whose :func:`~twin.kernels.motor_step` steps them).
     """
 
-    __slots__ = (
-        "_deadband",
-        "_g00",
-        "_g01",
-        "_g10",
-        "_g11",
-        "_i",
-        "_inv_n",
-        "_k",
-        "_n",
-        "_p00",
-        "_p01",
-        "_p10",
-        "_p11",
-        "_saturated",
-        "_u",
-        "_u_max",
-        "_w",
-        "config",
-        "dt",
-        "load_inertia_kgm2",
-    )
+    __slots__ = ("_c", "_k", "_n", "_x", "config", "dt", "load_inertia_kgm2")
 
     def __init__(self, config: MotorConfig, load_inertia_kgm2: float, dt: float) -> None:
         if not (math.isfinite(load_inertia_kgm2) and load_inertia_kgm2 >= 0.0):
@@ -169,19 +151,25 @@ class DcMotor:
         self.load_inertia_kgm2 = float(load_inertia_kgm2)
         self.dt = float(dt)
         phi, gamma = zoh_matrices(config, self.load_inertia_kgm2, self.dt)
-        self._p00, self._p01 = float(phi[0, 0]), float(phi[0, 1])
-        self._p10, self._p11 = float(phi[1, 0]), float(phi[1, 1])
-        self._g00, self._g01 = float(gamma[0, 0]), float(gamma[0, 1])
-        self._g10, self._g11 = float(gamma[1, 0]), float(gamma[1, 1])
-        self._u_max = float(config.supply_v)
-        self._deadband = float(config.deadband_v)
         self._n = float(config.gear_ratio)
-        self._inv_n = 1.0 / self._n
         self._k = float(config.torque_constant)
-        self._i = 0.0
-        self._w = 0.0
-        self._u = 0.0
-        self._saturated = False
+        c = np.zeros(kernels.MOTOR_PARAMS)
+        c[kernels.MOTOR_P00], c[kernels.MOTOR_P01] = float(phi[0, 0]), float(phi[0, 1])
+        c[kernels.MOTOR_P10], c[kernels.MOTOR_P11] = float(phi[1, 0]), float(phi[1, 1])
+        c[kernels.MOTOR_G00], c[kernels.MOTOR_G01] = float(gamma[0, 0]), float(gamma[0, 1])
+        c[kernels.MOTOR_G10], c[kernels.MOTOR_G11] = float(gamma[1, 0]), float(gamma[1, 1])
+        c[kernels.MOTOR_SUPPLY] = float(config.supply_v)
+        c[kernels.MOTOR_DEADBAND] = float(config.deadband_v)
+        c[kernels.MOTOR_INV_N] = 1.0 / self._n
+        self._c: FloatArray = c
+        self._x: FloatArray = np.zeros(kernels.MOTOR_STATE)
+
+    def _keep_in(self, state: FloatArray, params: FloatArray) -> None:
+        """Keep the state and the constants in these arrays from now on (a drive's own)."""
+        state[:] = self._x
+        params[:] = self._c
+        self._x = state
+        self._c = params
 
     @property
     def total_inertia_kgm2(self) -> float:
@@ -190,10 +178,7 @@ class DcMotor:
 
     def reset(self) -> None:
         """At rest, no current, no voltage applied."""
-        self._i = 0.0
-        self._w = 0.0
-        self._u = 0.0
-        self._saturated = False
+        self._x[:] = 0.0
 
     def step(self, voltage: float, load_torque_nm: float = 0.0) -> float:
         """Apply ``voltage`` (clipped to ±supply) for one dt; return the new wheel speed, rad/s.
@@ -201,64 +186,38 @@ class DcMotor:
         ``load_torque_nm`` is an external torque at the wheel opposing positive rotation, held
         over the step like the voltage.
         """
-        u_max = self._u_max
-        if -u_max < voltage < u_max:
-            u = voltage
-            self._saturated = False
-        elif voltage >= u_max:
-            u = u_max
-            self._saturated = True
-        elif voltage <= -u_max:
-            u = -u_max
-            self._saturated = True
-        else:
-            raise ValueError("motor voltage is NaN")
-        deadband = self._deadband
-        if deadband > 0.0:
-            if u > deadband:
-                u -= deadband
-            elif u < -deadband:
-                u += deadband
-            else:
-                u = 0.0
-        i = self._i
-        w = self._w
-        self._i = self._p00 * i + self._p01 * w + self._g00 * u + self._g01 * load_torque_nm
-        w = self._p10 * i + self._p11 * w + self._g10 * u + self._g11 * load_torque_nm
-        self._w = w
-        self._u = u
-        return w * self._inv_n
+        return float(kernels.motor_step(self._x, self._c, float(voltage), float(load_torque_nm)))
 
     @property
     def current_a(self) -> float:
         """Armature current i, A."""
-        return self._i
+        return float(self._x[kernels.MOTOR_I])
 
     @property
     def motor_speed_rad_s(self) -> float:
         """Motor shaft speed ω_m, rad/s."""
-        return self._w
+        return float(self._x[kernels.MOTOR_W])
 
     @property
     def wheel_speed_rad_s(self) -> float:
         """Wheel (gearbox output) speed ω_m/N, rad/s."""
-        return self._w * self._inv_n
+        return float(self._x[kernels.MOTOR_W] * self._c[kernels.MOTOR_INV_N])
 
     @property
     def wheel_torque_nm(self) -> float:
         """Motor torque delivered at the wheel, N·K·i, N·m (ideal gearbox)."""
-        return self._n * self._k * self._i
+        return self._n * self._k * float(self._x[kernels.MOTOR_I])
 
     @property
     def applied_voltage_v(self) -> float:
         """Terminal voltage applied over the last step (the clipped command less the
         deadband), V."""
-        return self._u
+        return float(self._x[kernels.MOTOR_U])
 
     @property
     def saturated(self) -> bool:
         """True when the last command was at or beyond the supply rail (drive saturated)."""
-        return self._saturated
+        return bool(self._x[kernels.MOTOR_SATURATED])
 
 
 class Backlash:
@@ -268,31 +227,31 @@ class Backlash:
     pushes it: θ_w ← clamp(θ_w, θ_g − b/2, θ_g + b/2). Reversing the output turns it through
     the gap, 2·(b/2) = b, before the wheel moves again; the encoder on the motor shaft counts
     that turn all the same. The wheel starts against the forward flank (as after driving
-    forward), so a start forward has no play to cross.
+    forward), so a start forward has no play to cross. (:func:`twin.kernels.backlash_turn`.)
     """
 
-    __slots__ = ("_half", "_lead")
+    __slots__ = ("_c", "_x")
 
     def __init__(self, backlash_rad: float) -> None:
         if not (math.isfinite(backlash_rad) and backlash_rad >= 0.0):
             raise ValueError("backlash_rad must be finite and >= 0")
-        self._half = 0.5 * backlash_rad
+        half = 0.5 * backlash_rad
+        self._c: FloatArray = np.array([half])
         # θ_w − θ_g, within ±b/2.
-        self._lead = -self._half
+        self._x: FloatArray = np.array([-half])
+
+    def _keep_in(self, state: FloatArray, params: FloatArray) -> None:
+        """Keep the state and the constants in these arrays from now on (a drive's own)."""
+        state[:] = self._x
+        params[:] = self._c
+        self._x = state
+        self._c = params
 
     @property
     def lead_rad(self) -> float:
         """How far the wheel is ahead of the gearbox's output, rad (within ±b/2)."""
-        return self._lead
+        return float(self._x[kernels.BACKLASH_LEAD])
 
     def wheel_turn(self, output_turn_rad: float) -> float:
         """The wheel's turn when the gearbox's output turns by ``output_turn_rad``."""
-        half = self._half
-        lead = self._lead - output_turn_rad
-        if lead > half:
-            lead = half
-        elif lead < -half:
-            lead = -half
-        turn = lead - self._lead + output_turn_rad
-        self._lead = lead
-        return turn
+        return float(kernels.backlash_turn(self._x, self._c, float(output_turn_rad)))

@@ -8,6 +8,7 @@ on how many samples that source has taken, never on the mode.
 """
 
 import numpy as np
+import numpy.typing as npt
 
 #: The noise sources, in the order their generators are spawned from the seed. Appending a new
 #: source at the end keeps the streams of the existing ones unchanged.
@@ -38,21 +39,38 @@ def spawn_generators(seed: int) -> dict[str, np.random.Generator]:
 
 
 class NormalStream:
-    """Standard normal samples from one generator, handed out one at a time."""
+    """Standard normal samples from one generator, handed out one at a time (:meth:`next`) or
+    a block at a time to a compiled loop (:meth:`take_block`, then :meth:`skip`)."""
 
-    __slots__ = ("_block", "_index", "_rng", "_size")
+    __slots__ = ("_array", "_block", "_index", "_rng", "_size")
 
     def __init__(self, rng: np.random.Generator, block_size: int = 4096) -> None:
         self._rng = rng
         self._size = block_size
+        self._array: npt.NDArray[np.float64] = np.empty(0)
         self._block: list[float] = []
         self._index = block_size
+
+    def _draw(self) -> None:
+        self._array = self._rng.standard_normal(self._size)
+        self._block = self._array.tolist()
+        self._index = 0
 
     def next(self) -> float:
         """The next N(0, 1) sample."""
         if self._index >= self._size:
-            self._block = self._rng.standard_normal(self._size).tolist()
-            self._index = 0
+            self._draw()
         value = self._block[self._index]
         self._index += 1
         return value
+
+    def take_block(self) -> tuple[npt.NDArray[np.float64], int]:
+        """The block the next sample comes from, and its index there (a fresh block is drawn
+        when this one is used up, as :meth:`next` would). The block is not to be changed."""
+        if self._index >= self._size:
+            self._draw()
+        return self._array, self._index
+
+    def skip(self, count: int) -> None:
+        """Move past ``count`` samples of the block taken (at most the rest of it)."""
+        self._index += count

@@ -30,7 +30,9 @@ import math
 import numpy as np
 from pydantic import Field
 
+from twin import kernels
 from twin.frozen import FrozenModel
+from twin.kernels import FloatArray, IntArray
 from twin.noise import NormalStream
 from twin.snapshot import InjectedDrift
 
@@ -55,30 +57,37 @@ class EncoderConfig(FrozenModel):
 
 
 class Encoder:
-    """One wheel's incremental encoder: quantised count and windowed speed estimate."""
+    """One wheel's incremental encoder: quantised count and windowed speed estimate.
 
-    __slots__ = ("_counts_per_rad", "_history", "_index", "_rad_per_count", "_speed_gain", "count")
+    Its counts are an integer array and its constants a small one (laid out in
+    :mod:`twin.kernels`, whose :func:`~twin.kernels.encoder_sample` reads it).
+    """
+
+    __slots__ = ("_c", "_n", "_rad_per_count")
 
     def __init__(self, config: EncoderConfig, dt: float) -> None:
-        self._counts_per_rad = config.counts_per_wheel_rev / (2.0 * math.pi)
-        self._rad_per_count = 1.0 / self._counts_per_rad
+        counts_per_rad = config.counts_per_wheel_rev / (2.0 * math.pi)
+        self._rad_per_count = 1.0 / counts_per_rad
         window = config.speed_window
-        self._speed_gain = self._rad_per_count / (window * dt)
-        self._history = [0] * window
-        self._index = 0
-        self.count = 0
+        c = np.zeros(kernels.ENCODER_PARAMS)
+        c[kernels.ENCODER_COUNTS_PER_RAD] = counts_per_rad
+        c[kernels.ENCODER_SPEED_GAIN] = self._rad_per_count / (window * dt)
+        self._c: FloatArray = c
+        self._n: IntArray = np.zeros(kernels.ENCODER_WINDOW + window, dtype=np.int64)
+
+    def _keep_in(self, params: FloatArray) -> None:
+        """Keep the constants in this array from now on (a drive's own)."""
+        params[:] = self._c
+        self._c = params
+
+    @property
+    def count(self) -> int:
+        """The count at the last sample."""
+        return int(self._n[kernels.ENCODER_COUNT])
 
     def sample(self, wheel_angle_rad: float) -> float:
         """Read the count at the current wheel angle; return the windowed speed in rad/s."""
-        count = math.floor(wheel_angle_rad * self._counts_per_rad)
-        self.count = count
-        history = self._history
-        index = self._index
-        oldest = history[index]
-        history[index] = count
-        index += 1
-        self._index = 0 if index == len(history) else index
-        return (count - oldest) * self._speed_gain
+        return float(kernels.encoder_sample(self._n, self._c, float(wheel_angle_rad)))
 
     @property
     def angle_rad(self) -> float:

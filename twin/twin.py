@@ -39,7 +39,7 @@ source, and no source draws a different number of samples in one mode than in an
 import math
 
 from twin.config import ModeConfig, TwinConfig
-from twin.drive import WheelDrive
+from twin.drive import DriveTrain, WheelDrive
 from twin.frames import wrap_angle
 from twin.guidance import GuidanceCommand, PathFollower
 from twin.heading_filter import HeadingFilter
@@ -99,6 +99,7 @@ class Twin:
         load = vehicle.wheel_load_inertia_kgm2
         self._left = WheelDrive(cfg.motor, load, cfg.encoder, cfg.speed_control, self._dt)
         self._right = WheelDrive(cfg.motor, load, cfg.encoder, cfg.speed_control, self._dt)
+        self._drive = DriveTrain(self._left, self._right, self._truth)
 
         white, walk = NormalStream(gens["gyro_white"]), NormalStream(gens["gyro_bias"])
         self._gyro = Gyro(cfg.gyro, 1.0 / self._nav_dt, white, walk, gens["gyro_constants"])
@@ -199,28 +200,34 @@ class Twin:
 
     def step(self) -> Snapshot:
         """Advance one base dt; the snapshot after it."""
-        self._base_step()
+        self._run(1)
         return self.snapshot()
 
     def advance(self, steps: int) -> Snapshot:
         """Advance ``steps`` base steps; the snapshot after the last (events of all of them)."""
-        for _ in range(steps):
-            self._base_step()
+        self._run(steps)
         return self.snapshot()
 
     def run_for(self, seconds: float) -> Snapshot:
         """Advance by a simulated duration (rounded to whole base steps)."""
         return self.advance(round(seconds / self._dt))
 
-    def _base_step(self) -> None:
-        """One base step: the drive (1), then navigation (2–4) and guidance (5) when due."""
-        self._k += 1
+    def _run(self, steps: int) -> None:
+        """Base steps: the drive (1) every step, then navigation (2–4) and guidance (5) when
+        due; the drive's steps up to the next navigation step are taken in one call."""
         k = self._k
-        self._truth.move(self._left.step(), self._right.step())
-        if k % self._nav_every == 0:
-            self._navigate()
-            if k % self._guide_every == 0:
-                self._guide()
+        end = k + steps
+        nav_every = self._nav_every
+        drive = self._drive
+        while k < end:
+            count = min(nav_every - k % nav_every, end - k)
+            drive.run(count)
+            k += count
+            self._k = k
+            if k % nav_every == 0:
+                self._navigate()
+                if k % self._guide_every == 0:
+                    self._guide()
 
     def _navigate(self) -> None:
         """Gyro and odometry (2), heading filter and estimate (3), covariance and nail

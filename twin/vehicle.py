@@ -22,13 +22,12 @@ vehicle, E_d ~ N(E_d,0, σ_d²) and E_b ~ N(E_b,0, σ_b²), from its own stream 
 tolerances and wear, and the width of the tyres' contact patches).
 """
 
-import math
-
 import numpy as np
 from pydantic import Field
 
-from twin.frames import odometry_increments
+from twin import kernels
 from twin.frozen import FrozenModel
+from twin.kernels import FloatArray
 from twin.noise import NormalStream
 
 
@@ -90,22 +89,22 @@ class VehicleConfig(FrozenModel):
 
 
 class VehicleTruth:
-    """The vehicle's true pose, advanced from the wheels' true rotations."""
+    """The vehicle's true pose, advanced from the wheels' true rotations.
+
+    Its state and constants are small arrays (laid out in :mod:`twin.kernels`, whose
+    :func:`~twin.kernels.truth_move` moves it).
+    """
 
     __slots__ = (
+        "_p",
+        "_s",
         "_slip_left",
         "_slip_right",
-        "_slip_sigma2",
         "diameter_ratio",
-        "distance_m",
-        "last_slip_draws",
         "r_left",
         "r_right",
         "track_m",
         "track_ratio",
-        "x",
-        "y",
-        "yaw",
     )
 
     def __init__(
@@ -132,30 +131,79 @@ class VehicleTruth:
         self.r_left = 2.0 * config.wheel_radius_m / (e_d + 1.0)
         self.r_right = 2.0 * config.wheel_radius_m * e_d / (e_d + 1.0)
         self.track_m = config.track_width_m * e_b
-        self._slip_sigma2 = config.slip_variance_m2_per_m
+        p = np.zeros(kernels.TRUTH_PARAMS)
+        p[kernels.TRUTH_R_LEFT] = self.r_left
+        p[kernels.TRUTH_R_RIGHT] = self.r_right
+        p[kernels.TRUTH_TRACK] = self.track_m
+        p[kernels.TRUTH_SLIP_VARIANCE] = config.slip_variance_m2_per_m
+        self._p: FloatArray = p
         self._slip_left = slip_left
         self._slip_right = slip_right
-        self.x = x
-        self.y = y
-        self.yaw = yaw
-        self.distance_m = 0.0
-        self.last_slip_draws = (0.0, 0.0)
+        state = np.zeros(kernels.TRUTH_STATE)
+        state[kernels.TRUTH_X] = x
+        state[kernels.TRUTH_Y] = y
+        state[kernels.TRUTH_YAW] = yaw
+        self._s: FloatArray = state
+
+    @property
+    def x(self) -> float:
+        """True x of the drive axle's midpoint, m."""
+        return float(self._s[kernels.TRUTH_X])
+
+    @x.setter
+    def x(self, value: float) -> None:
+        self._s[kernels.TRUTH_X] = value
+
+    @property
+    def y(self) -> float:
+        """True y of the drive axle's midpoint, m."""
+        return float(self._s[kernels.TRUTH_Y])
+
+    @y.setter
+    def y(self, value: float) -> None:
+        self._s[kernels.TRUTH_Y] = value
+
+    @property
+    def yaw(self) -> float:
+        """True yaw, rad (unwrapped)."""
+        return float(self._s[kernels.TRUTH_YAW])
+
+    @yaw.setter
+    def yaw(self, value: float) -> None:
+        self._s[kernels.TRUTH_YAW] = value
+
+    @property
+    def pose(self) -> tuple[float, float, float]:
+        """(x, y, yaw) at once."""
+        x, y, yaw = self._s[: kernels.TRUTH_YAW + 1].tolist()
+        return x, y, yaw
+
+    @property
+    def distance_m(self) -> float:
+        """Distance driven (|Δs| summed), m."""
+        return float(self._s[kernels.TRUTH_DISTANCE])
+
+    @property
+    def last_slip_draws(self) -> tuple[float, float]:
+        """The standard normal draws of the wheels' slip at the last step (left, right)."""
+        return float(self._s[kernels.TRUTH_DRAW_LEFT]), float(self._s[kernels.TRUTH_DRAW_RIGHT])
+
+    @property
+    def slip_streams(self) -> tuple[NormalStream, NormalStream]:
+        """The streams of the left and the right wheel's slip."""
+        return self._slip_left, self._slip_right
+
+    def _arrays(self) -> tuple[FloatArray, FloatArray]:
+        """What :func:`~twin.kernels.drive_steps` moves."""
+        return self._s, self._p
 
     def move(self, dphi_left: float, dphi_right: float) -> float:
         """Roll the wheels by the given angles; return the heading change Δψ."""
-        roll_left = self.r_left * dphi_left
-        roll_right = self.r_right * dphi_right
-        sigma2 = self._slip_sigma2
         # Both streams are drawn every step, moving or not, so the noise stays aligned in time.
         draw_left = self._slip_left.next()
         draw_right = self._slip_right.next()
-        self.last_slip_draws = (draw_left, draw_right)
-        roll_left += math.sqrt(sigma2 * abs(roll_left)) * draw_left
-        roll_right += math.sqrt(sigma2 * abs(roll_right)) * draw_right
-        ds, dyaw = odometry_increments(roll_left, roll_right, self.track_m)
-        mid = self.yaw + 0.5 * dyaw
-        self.x += ds * math.cos(mid)
-        self.y += ds * math.sin(mid)
-        self.yaw += dyaw
-        self.distance_m += abs(ds)
-        return dyaw
+        return float(
+            kernels.truth_move(
+                self._s, self._p, float(dphi_left), float(dphi_right), draw_left, draw_right
+            )
+        )

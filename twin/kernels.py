@@ -1,0 +1,484 @@
+"""The arithmetic of the base step, compiled: the wheels' speed loops, motors, gearboxes and
+encoders, and the true motion of the vehicle they drive.
+
+These functions are the only implementation of what they compute; the classes that model each
+part (:class:`~twin.motor.DcMotor`, :class:`~twin.motor.Backlash`,
+:class:`~twin.sensors.Encoder`, :class:`~twin.control.IncrementalPid`,
+:class:`~twin.control.FuzzyPid`, :class:`~twin.control.FuzzyTuner`,
+:class:`~twin.drive.WheelDrive`, :class:`~twin.vehicle.VehicleTruth`) keep their state and
+their constants in small arrays, laid out as below, and call them. The equations are written
+out, with their sources, in those modules' docstrings; each function here names its model.
+
+:func:`drive_steps` runs many base steps of both wheels and the vehicle in one call, which is
+what makes the base step cheap: a 1 ms step of Python calls costs microseconds, the same step
+compiled some tens of nanoseconds. The functions are compiled with numba on first use (cached
+beside this module) in IEEE arithmetic, with no fast-math, so they give the same bits as the
+same expressions evaluated by Python; ``math.sin``, ``math.cos`` and ``math.sqrt`` call the
+same C library. Keeping every compiled function in this one module keeps numba's cache, which
+is kept per source file, from holding one compiled against an older version of another.
+"""
+
+import math
+from collections.abc import Callable
+from typing import Any, TypeVar, cast
+
+import numpy as np
+import numpy.typing as npt
+from numba import njit
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
+_Function = TypeVar("_Function", bound=Callable[..., Any])
+
+
+def _compiled(function: _Function) -> _Function:
+    """``function`` compiled on its first call (and cached), with its signature kept for
+    type checking."""
+    return cast(_Function, njit(cache=True)(function))
+
+
+# ------------------------------------------------------------------------------- layouts
+
+#: DC motor (:class:`~twin.motor.DcMotor`), state: current i, motor speed ω_m, the voltage
+#: applied over the last step, and whether the command was at the rail (1) or not (0).
+MOTOR_I, MOTOR_W, MOTOR_U, MOTOR_SATURATED = range(4)
+MOTOR_STATE = 4
+#: Its constants: the ZOH matrices Φ (p) and Γ (g), the supply, the deadband and 1/N.
+(
+    MOTOR_P00,
+    MOTOR_P01,
+    MOTOR_P10,
+    MOTOR_P11,
+    MOTOR_G00,
+    MOTOR_G01,
+    MOTOR_G10,
+    MOTOR_G11,
+    MOTOR_SUPPLY,
+    MOTOR_DEADBAND,
+    MOTOR_INV_N,
+) = range(11)
+MOTOR_PARAMS = 11
+
+#: Backlash (:class:`~twin.motor.Backlash`), state: the wheel's lead over the gearbox's output;
+#: constant: half the play.
+BACKLASH_LEAD = 0
+BACKLASH_STATE = 1
+BACKLASH_HALF = 0
+BACKLASH_PARAMS = 1
+
+#: Encoder (:class:`~twin.sensors.Encoder`), integer state: the next slot of the speed window,
+#: the count, then the window of past counts.
+ENCODER_INDEX, ENCODER_COUNT, ENCODER_WINDOW = 0, 1, 2
+#: Its constants: counts per radian, and rad/s per count over the window.
+ENCODER_COUNTS_PER_RAD, ENCODER_SPEED_GAIN = range(2)
+ENCODER_PARAMS = 2
+
+#: Incremental PID (:class:`~twin.control.IncrementalPid`), state: e(k−1), e(k−2), u(k−1) and
+#: the gains in use; the fuzzy PID adds the samples left until it tunes again.
+PID_E1, PID_E2, PID_U, PID_KP, PID_KI, PID_KD = range(6)
+PID_STATE = 6
+PID_COUNT = 6
+FUZZY_PID_STATE = 7
+#: Its constant: the output limit; the fuzzy PID adds the base gains, 1/dt and the tuning
+#: period.
+PID_LIMIT = 0
+PID_PARAMS = 1
+FUZZY_KP0, FUZZY_KI0, FUZZY_KD0, FUZZY_INV_DT, FUZZY_PERIOD = range(1, 6)
+FUZZY_PID_PARAMS = 6
+
+#: Fuzzy tuner (:class:`~twin.control.FuzzyTuner`), constants: n, the sets' spacing h, 1/h,
+#: K_e, K_ec and each output's Δk_max/n.
+TUNER_N, TUNER_H, TUNER_INV_H, TUNER_KE, TUNER_KEC, TUNER_SCALE_P, TUNER_SCALE_I, TUNER_SCALE_D = (
+    range(8)
+)
+TUNER_PARAMS = 8
+#: Its tables, rows by 49 cells (7·row of e + column of ec): each output's value at the
+#: strongest rule's full strength and its slope with 1 − strength (Δkp, then Δki, then Δkd),
+#: then each output's label index (0 = NB … 6 = PB).
+TABLE_BASE_P, TABLE_SLOPE_P, TABLE_BASE_I, TABLE_SLOPE_I, TABLE_BASE_D, TABLE_SLOPE_D = range(6)
+TABLE_LABELS = 6
+TABLE_ROWS = 9
+
+#: Wheel drive (:class:`~twin.drive.WheelDrive`), state: the wheel's angle, the gearbox
+#: output's, the encoder's windowed speed, the voltage commanded, the set point, whether the
+#: fuzzy controller runs (1) or the plain one (0); then the motor's, the plain PID's, the fuzzy
+#: PID's and the backlash's states.
+WHEEL_ANGLE, WHEEL_OUTPUT_ANGLE, WHEEL_MEASURED, WHEEL_VOLTAGE, WHEEL_SETPOINT, WHEEL_FUZZY = range(
+    6
+)
+WHEEL_MOTOR = 6
+WHEEL_PLAIN = WHEEL_MOTOR + MOTOR_STATE
+WHEEL_FUZZY_PID = WHEEL_PLAIN + PID_STATE
+WHEEL_BACKLASH = WHEEL_FUZZY_PID + FUZZY_PID_STATE
+WHEEL_STATE = WHEEL_BACKLASH + BACKLASH_STATE
+#: Its constants: dt, whether there is backlash (1) or not (0); then the motor's, the plain
+#: PID's, the fuzzy PID's, the tuner's, the backlash's and the encoder's.
+WHEEL_DT, WHEEL_HAS_BACKLASH = range(2)
+WHEEL_P_MOTOR = 2
+WHEEL_P_PLAIN = WHEEL_P_MOTOR + MOTOR_PARAMS
+WHEEL_P_FUZZY_PID = WHEEL_P_PLAIN + PID_PARAMS
+WHEEL_P_TUNER = WHEEL_P_FUZZY_PID + FUZZY_PID_PARAMS
+WHEEL_P_BACKLASH = WHEEL_P_TUNER + TUNER_PARAMS
+WHEEL_P_ENCODER = WHEEL_P_BACKLASH + BACKLASH_PARAMS
+WHEEL_PARAMS = WHEEL_P_ENCODER + ENCODER_PARAMS
+
+#: Vehicle truth (:class:`~twin.vehicle.VehicleTruth`), state: x, y, yaw, the distance
+#: driven and the last two slip draws; constants: the wheels' true radii, the true track and
+#: the slip variance per metre.
+TRUTH_X, TRUTH_Y, TRUTH_YAW, TRUTH_DISTANCE, TRUTH_DRAW_LEFT, TRUTH_DRAW_RIGHT = range(6)
+TRUTH_STATE = 6
+TRUTH_R_LEFT, TRUTH_R_RIGHT, TRUTH_TRACK, TRUTH_SLIP_VARIANCE = range(4)
+TRUTH_PARAMS = 4
+
+
+# --------------------------------------------------------------------------------- motor
+
+
+@_compiled
+def motor_step(x: FloatArray, c: FloatArray, voltage: float, load_torque_nm: float) -> float:
+    """One exact-ZOH step of the DC motor (:mod:`twin.motor`): the command clipped to the
+    supply, less the deadband, held over dt; the new wheel speed ω_m/N, rad/s."""
+    u_max = c[MOTOR_SUPPLY]
+    if -u_max < voltage < u_max:
+        u = voltage
+        x[MOTOR_SATURATED] = 0.0
+    elif voltage >= u_max:
+        u = u_max
+        x[MOTOR_SATURATED] = 1.0
+    elif voltage <= -u_max:
+        u = -u_max
+        x[MOTOR_SATURATED] = 1.0
+    else:
+        raise ValueError("motor voltage is NaN")
+    deadband = c[MOTOR_DEADBAND]
+    if deadband > 0.0:
+        if u > deadband:
+            u -= deadband
+        elif u < -deadband:
+            u += deadband
+        else:
+            u = 0.0
+    i = x[MOTOR_I]
+    w = x[MOTOR_W]
+    x[MOTOR_I] = (
+        c[MOTOR_P00] * i + c[MOTOR_P01] * w + c[MOTOR_G00] * u + c[MOTOR_G01] * load_torque_nm
+    )
+    w = c[MOTOR_P10] * i + c[MOTOR_P11] * w + c[MOTOR_G10] * u + c[MOTOR_G11] * load_torque_nm
+    x[MOTOR_W] = w
+    x[MOTOR_U] = u
+    return w * c[MOTOR_INV_N]
+
+
+@_compiled
+def backlash_turn(x: FloatArray, c: FloatArray, output_turn_rad: float) -> float:
+    """The wheel's turn when the gearbox's output turns by ``output_turn_rad`` (kinematic
+    backlash, :class:`~twin.motor.Backlash`): θ_w ← clamp(θ_w, θ_g − b/2, θ_g + b/2)."""
+    half = c[BACKLASH_HALF]
+    previous = x[BACKLASH_LEAD]
+    lead = previous - output_turn_rad
+    if lead > half:
+        lead = half
+    elif lead < -half:
+        lead = -half
+    x[BACKLASH_LEAD] = lead
+    return lead - previous + output_turn_rad
+
+
+# ------------------------------------------------------------------------------- encoder
+
+
+@_compiled
+def encoder_sample(n: IntArray, c: FloatArray, angle_rad: float) -> float:
+    """Read the encoder at ``angle_rad`` (:class:`~twin.sensors.Encoder`): the count is the
+    floor of the angle in counts; the windowed speed (c_k − c_{k−W})/(W·dt), rad/s."""
+    count = math.floor(angle_rad * c[ENCODER_COUNTS_PER_RAD])
+    n[ENCODER_COUNT] = count
+    index = n[ENCODER_INDEX]
+    oldest = n[ENCODER_WINDOW + index]
+    n[ENCODER_WINDOW + index] = count
+    index += 1
+    n[ENCODER_INDEX] = 0 if index == n.size - ENCODER_WINDOW else index
+    return (count - oldest) * c[ENCODER_SPEED_GAIN]
+
+
+# ------------------------------------------------------------------------ speed control
+
+
+@_compiled
+def pid_step(x: FloatArray, c: FloatArray, e: float) -> float:
+    """One sample of the incremental PID, eq. 10 (:mod:`twin.control`), clamped at the output
+    limit, the clamped output carried as u(k−1)."""
+    e1 = x[PID_E1]
+    p = x[PID_KP] * (e - e1)
+    i = x[PID_KI] * e
+    d = x[PID_KD] * (e - 2.0 * e1 + x[PID_E2])
+    u = x[PID_U] + p + i + d
+    u_max = c[PID_LIMIT]
+    if u > u_max:
+        u = u_max
+    elif u < -u_max:
+        u = -u_max
+    elif u != u:
+        raise ValueError("PID output is NaN")
+    x[PID_E2] = e1
+    x[PID_E1] = e
+    x[PID_U] = u
+    return u
+
+
+@_compiled
+def pid_update(x: FloatArray, c: FloatArray, setpoint: float, measurement: float) -> float:
+    """The plain incremental PID's sample on e = set point − measurement."""
+    return pid_step(x, c, setpoint - measurement)
+
+
+@_compiled
+def fuzzy_tune(
+    c: FloatArray, tables: FloatArray, e: float, ec: float
+) -> tuple[float, float, float]:
+    """(Δkp, Δki, Δkd) of the fuzzy tuner (:mod:`twin.control`) for the error ``e`` and its
+    rate ``ec``: the strongest rule's output, or the mean of maximum at a tie."""
+    n = c[TUNER_N]
+    inv_h = c[TUNER_INV_H]
+    x = e * c[TUNER_KE]
+    if x > n:
+        x = n
+    elif x < -n:
+        x = -n
+    y = ec * c[TUNER_KEC]
+    if y > n:
+        y = n
+    elif y < -n:
+        y = -n
+    p = (x + n) * inv_h
+    i = int(p)
+    if i > 5:
+        i = 5
+    f = p - i
+    q = (y + n) * inv_h
+    j = int(q)
+    if j > 5:
+        j = 5
+    g = q - j
+    if f == 0.5 or g == 0.5:
+        return _fuzzy_tie(c, tables, i, f, j, g)
+    # The strongest rule is at the nearest peaks; its strength is min of the two memberships.
+    if f > 0.5:
+        i += 1
+    else:
+        f = 1.0 - f
+    if g > 0.5:
+        j += 1
+    else:
+        g = 1.0 - g
+    t = 1.0 - (f if f < g else g)
+    cell = 7 * i + j
+    return (
+        tables[TABLE_BASE_P, cell] + tables[TABLE_SLOPE_P, cell] * t,
+        tables[TABLE_BASE_I, cell] + tables[TABLE_SLOPE_I, cell] * t,
+        tables[TABLE_BASE_D, cell] + tables[TABLE_SLOPE_D, cell] * t,
+    )
+
+
+@_compiled
+def _fuzzy_tie(
+    c: FloatArray, tables: FloatArray, i: int, f: float, j: int, g: float
+) -> tuple[float, float, float]:
+    """The general case (rare: an input exactly midway between two peaks): fire the four
+    rules, take each output label's strength as the max over its rules, and return the mean of
+    maximum, the centroid of the union of the plateaus of the labels at the top strength."""
+    n = c[TUNER_N]
+    h = c[TUNER_H]
+    cells = np.array([7 * i + j, 7 * i + j + 1, 7 * i + 7 + j, 7 * i + 7 + j + 1])
+    weights = np.array([min(1.0 - f, 1.0 - g), min(1.0 - f, g), min(f, 1.0 - g), min(f, g)])
+    top = max(max(weights[0], weights[1]), max(weights[2], weights[3]))
+    half = h * (1.0 - top)
+    result = np.zeros(3)
+    lows = np.zeros(7)
+    highs = np.zeros(7)
+    for output in range(3):
+        chosen = np.zeros(7, dtype=np.bool_)
+        for rule in range(4):
+            if weights[rule] == top:
+                chosen[int(tables[TABLE_LABELS + output, cells[rule]])] = True
+        # The plateaus of the chosen labels, in label order, merged where they overlap.
+        merged = 0
+        for label in range(7):
+            if not chosen[label]:
+                continue
+            lo = max(-n + label * h - half, -n)
+            hi = min(-n + label * h + half, n)
+            if merged > 0 and lo <= highs[merged - 1]:
+                highs[merged - 1] = max(highs[merged - 1], hi)
+            else:
+                lows[merged] = lo
+                highs[merged] = hi
+                merged += 1
+        length = 0.0
+        for k in range(merged):
+            length += highs[k] - lows[k]
+        centre = 0.0
+        if length > 0.0:
+            for k in range(merged):
+                centre += (highs[k] * highs[k] - lows[k] * lows[k]) * 0.5
+            centre /= length
+        else:
+            for k in range(merged):
+                centre += lows[k]
+            centre /= merged
+        result[output] = centre * c[TUNER_SCALE_P + output]
+    return result[0], result[1], result[2]
+
+
+@_compiled
+def fuzzy_pid_update(
+    x: FloatArray,
+    c: FloatArray,
+    tuner: FloatArray,
+    tables: FloatArray,
+    setpoint: float,
+    measurement: float,
+) -> float:
+    """The fuzzy PID's sample: every ``tuning_period`` samples the gains become the base gains
+    plus the tuner's Δk (clipped at zero), then eq. 10 with them."""
+    e = setpoint - measurement
+    count = x[PID_COUNT] - 1.0
+    if count <= 0.0:
+        count = c[FUZZY_PERIOD]
+        dkp, dki, dkd = fuzzy_tune(tuner, tables, e, (e - x[PID_E1]) * c[FUZZY_INV_DT])
+        kp = c[FUZZY_KP0] + dkp
+        ki = c[FUZZY_KI0] + dki
+        kd = c[FUZZY_KD0] + dkd
+        x[PID_KP] = kp if kp > 0.0 else 0.0
+        x[PID_KI] = ki if ki > 0.0 else 0.0
+        x[PID_KD] = kd if kd > 0.0 else 0.0
+    x[PID_COUNT] = count
+    return pid_step(x, c, e)
+
+
+# --------------------------------------------------------------------------- wheel drive
+
+
+@_compiled
+def wheel_step(s: FloatArray, p: FloatArray, n: IntArray, tables: FloatArray) -> float:
+    """One base step of a drive wheel (:class:`~twin.drive.WheelDrive`): the speed loop on
+    the encoder's windowed speed, the motor, the gearbox output's trapezoidal turn
+    ½(ω_before + ω_after)·dt, the encoder on it, and the wheel through the backlash; the
+    wheel's turn, rad."""
+    if s[WHEEL_FUZZY] != 0.0:
+        voltage = fuzzy_pid_update(
+            s[WHEEL_FUZZY_PID : WHEEL_FUZZY_PID + FUZZY_PID_STATE],
+            p[WHEEL_P_FUZZY_PID : WHEEL_P_FUZZY_PID + FUZZY_PID_PARAMS],
+            p[WHEEL_P_TUNER : WHEEL_P_TUNER + TUNER_PARAMS],
+            tables,
+            s[WHEEL_SETPOINT],
+            s[WHEEL_MEASURED],
+        )
+    else:
+        voltage = pid_update(
+            s[WHEEL_PLAIN : WHEEL_PLAIN + PID_STATE],
+            p[WHEEL_P_PLAIN : WHEEL_P_PLAIN + PID_PARAMS],
+            s[WHEEL_SETPOINT],
+            s[WHEEL_MEASURED],
+        )
+    s[WHEEL_VOLTAGE] = voltage
+    motor = s[WHEEL_MOTOR : WHEEL_MOTOR + MOTOR_STATE]
+    motor_params = p[WHEEL_P_MOTOR : WHEEL_P_MOTOR + MOTOR_PARAMS]
+    speed_before = motor[MOTOR_W] * motor_params[MOTOR_INV_N]
+    speed_after = motor_step(motor, motor_params, voltage, 0.0)
+    turn = 0.5 * (speed_before + speed_after) * p[WHEEL_DT]
+    encoder = p[WHEEL_P_ENCODER : WHEEL_P_ENCODER + ENCODER_PARAMS]
+    if p[WHEEL_HAS_BACKLASH] == 0.0:
+        angle = s[WHEEL_ANGLE] + turn
+        s[WHEEL_ANGLE] = angle
+        s[WHEEL_OUTPUT_ANGLE] = angle
+        s[WHEEL_MEASURED] = encoder_sample(n, encoder, angle)
+        return turn
+    output = s[WHEEL_OUTPUT_ANGLE] + turn
+    s[WHEEL_OUTPUT_ANGLE] = output
+    s[WHEEL_MEASURED] = encoder_sample(n, encoder, output)
+    turn = backlash_turn(
+        s[WHEEL_BACKLASH : WHEEL_BACKLASH + BACKLASH_STATE],
+        p[WHEEL_P_BACKLASH : WHEEL_P_BACKLASH + BACKLASH_PARAMS],
+        turn,
+    )
+    s[WHEEL_ANGLE] += turn
+    return turn
+
+
+# ------------------------------------------------------------------------------- vehicle
+
+
+@_compiled
+def odometry_increments(
+    left_travel_m: float, right_travel_m: float, track_m: float
+) -> tuple[float, float]:
+    """Eq. 1 in the twin's frame (:mod:`twin.frames`): the midpoint's travel d = (L1 + L2)/2
+    and Δyaw = (L2 − L1)/D."""
+    return 0.5 * (left_travel_m + right_travel_m), (right_travel_m - left_travel_m) / track_m
+
+
+@_compiled
+def truth_move(
+    s: FloatArray,
+    p: FloatArray,
+    dphi_left: float,
+    dphi_right: float,
+    draw_left: float,
+    draw_right: float,
+) -> float:
+    """Roll the wheels by the given angles with the slip ``draw_*``·√(σ²·|r·Δφ|) (standard
+    normal draws) and move the vehicle along the step's mean heading (:mod:`twin.vehicle`);
+    the heading change Δψ."""
+    roll_left = p[TRUTH_R_LEFT] * dphi_left
+    roll_right = p[TRUTH_R_RIGHT] * dphi_right
+    sigma2 = p[TRUTH_SLIP_VARIANCE]
+    s[TRUTH_DRAW_LEFT] = draw_left
+    s[TRUTH_DRAW_RIGHT] = draw_right
+    roll_left += math.sqrt(sigma2 * abs(roll_left)) * draw_left
+    roll_right += math.sqrt(sigma2 * abs(roll_right)) * draw_right
+    ds, dyaw = odometry_increments(roll_left, roll_right, p[TRUTH_TRACK])
+    yaw = s[TRUTH_YAW]
+    mid = yaw + 0.5 * dyaw
+    s[TRUTH_X] += ds * math.cos(mid)
+    s[TRUTH_Y] += ds * math.sin(mid)
+    s[TRUTH_YAW] = yaw + dyaw
+    s[TRUTH_DISTANCE] += abs(ds)
+    return dyaw
+
+
+# ---------------------------------------------------------------------------- drive train
+
+
+@_compiled
+def drive_steps(
+    steps: int,
+    left_state: FloatArray,
+    left_params: FloatArray,
+    left_counts: IntArray,
+    left_tables: FloatArray,
+    right_state: FloatArray,
+    right_params: FloatArray,
+    right_counts: IntArray,
+    right_tables: FloatArray,
+    truth_state: FloatArray,
+    truth_params: FloatArray,
+    slip_left: FloatArray,
+    slip_left_index: int,
+    slip_right: FloatArray,
+    slip_right_index: int,
+) -> None:
+    """``steps`` base steps of the left wheel, the right wheel, and the vehicle they move,
+    each step's slip the next draw of each wheel's stream (from the given indices on)."""
+    for k in range(steps):
+        left = wheel_step(left_state, left_params, left_counts, left_tables)
+        right = wheel_step(right_state, right_params, right_counts, right_tables)
+        truth_move(
+            truth_state,
+            truth_params,
+            left,
+            right,
+            slip_left[slip_left_index + k],
+            slip_right[slip_right_index + k],
+        )
