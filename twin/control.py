@@ -340,7 +340,7 @@ class FuzzyTuner:
         result is the mean of maximum (the centroid of the union of the plateaus of the labels
         at the top strength).
         """
-        dkp, dki, dkd = kernels.fuzzy_tune(self._c, self._tables, float(e), float(ec))
+        dkp, dki, dkd = kernels.fuzzy_tune(self._c, 0, self._tables, float(e), float(ec))
         return float(dkp), float(dki), float(dkd)
 
 
@@ -436,7 +436,9 @@ class IncrementalPid:
         carrying the unclamped sum would keep accumulating error (windup) and hold the output
         at the limit long after the error has changed sign.
         """
-        return float(kernels.pid_update(self._x, self._c, float(setpoint), float(measurement)))
+        return float(
+            kernels.pid_update(self._x, 0, self._c, 0, float(setpoint), float(measurement))
+        )
 
 
 class FuzzyPid(IncrementalPid):
@@ -488,7 +490,15 @@ class FuzzyPid(IncrementalPid):
         tuner = self.tuner
         return float(
             kernels.fuzzy_pid_update(
-                self._x, self._c, tuner._c, tuner._tables, float(setpoint), float(measurement)
+                self._x,
+                0,
+                self._c,
+                0,
+                tuner._c,
+                0,
+                tuner._tables,
+                float(setpoint),
+                float(measurement),
             )
         )
 

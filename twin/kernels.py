@@ -34,8 +34,9 @@ _Function = TypeVar("_Function", bound=Callable[..., Any])
 
 def _compiled(function: _Function) -> _Function:
     """``function`` compiled on its first call (and cached), with its signature kept for
-    type checking."""
-    return cast(_Function, njit(cache=True)(function))
+    type checking; a compiled caller takes its body in (numba inlines it, so that the call
+    costs nothing)."""
+    return cast(_Function, njit(cache=True, inline="always")(function))
 
 
 # ------------------------------------------------------------------------------- layouts
@@ -136,22 +137,24 @@ TRUTH_PARAMS = 4
 
 
 @_compiled
-def motor_step(x: FloatArray, c: FloatArray, voltage: float, load_torque_nm: float) -> float:
+def motor_step(
+    x: FloatArray, xo: int, c: FloatArray, co: int, voltage: float, load_torque_nm: float
+) -> float:
     """One exact-ZOH step of the DC motor (:mod:`twin.motor`): the command clipped to the
     supply, less the deadband, held over dt; the new wheel speed ω_m/N, rad/s."""
-    u_max = c[MOTOR_SUPPLY]
+    u_max = c[co + MOTOR_SUPPLY]
     if -u_max < voltage < u_max:
         u = voltage
-        x[MOTOR_SATURATED] = 0.0
+        x[xo + MOTOR_SATURATED] = 0.0
     elif voltage >= u_max:
         u = u_max
-        x[MOTOR_SATURATED] = 1.0
+        x[xo + MOTOR_SATURATED] = 1.0
     elif voltage <= -u_max:
         u = -u_max
-        x[MOTOR_SATURATED] = 1.0
+        x[xo + MOTOR_SATURATED] = 1.0
     else:
         raise ValueError("motor voltage is NaN")
-    deadband = c[MOTOR_DEADBAND]
+    deadband = c[co + MOTOR_DEADBAND]
     if deadband > 0.0:
         if u > deadband:
             u -= deadband
@@ -159,29 +162,37 @@ def motor_step(x: FloatArray, c: FloatArray, voltage: float, load_torque_nm: flo
             u += deadband
         else:
             u = 0.0
-    i = x[MOTOR_I]
-    w = x[MOTOR_W]
-    x[MOTOR_I] = (
-        c[MOTOR_P00] * i + c[MOTOR_P01] * w + c[MOTOR_G00] * u + c[MOTOR_G01] * load_torque_nm
+    i = x[xo + MOTOR_I]
+    w = x[xo + MOTOR_W]
+    x[xo + MOTOR_I] = (
+        c[co + MOTOR_P00] * i
+        + c[co + MOTOR_P01] * w
+        + c[co + MOTOR_G00] * u
+        + c[co + MOTOR_G01] * load_torque_nm
     )
-    w = c[MOTOR_P10] * i + c[MOTOR_P11] * w + c[MOTOR_G10] * u + c[MOTOR_G11] * load_torque_nm
-    x[MOTOR_W] = w
-    x[MOTOR_U] = u
-    return w * c[MOTOR_INV_N]
+    w = (
+        c[co + MOTOR_P10] * i
+        + c[co + MOTOR_P11] * w
+        + c[co + MOTOR_G10] * u
+        + c[co + MOTOR_G11] * load_torque_nm
+    )
+    x[xo + MOTOR_W] = w
+    x[xo + MOTOR_U] = u
+    return w * c[co + MOTOR_INV_N]
 
 
 @_compiled
-def backlash_turn(x: FloatArray, c: FloatArray, output_turn_rad: float) -> float:
+def backlash_turn(x: FloatArray, xo: int, c: FloatArray, co: int, output_turn_rad: float) -> float:
     """The wheel's turn when the gearbox's output turns by ``output_turn_rad`` (kinematic
     backlash, :class:`~twin.motor.Backlash`): θ_w ← clamp(θ_w, θ_g − b/2, θ_g + b/2)."""
-    half = c[BACKLASH_HALF]
-    previous = x[BACKLASH_LEAD]
+    half = c[co + BACKLASH_HALF]
+    previous = x[xo + BACKLASH_LEAD]
     lead = previous - output_turn_rad
     if lead > half:
         lead = half
     elif lead < -half:
         lead = -half
-    x[BACKLASH_LEAD] = lead
+    x[xo + BACKLASH_LEAD] = lead
     return lead - previous + output_turn_rad
 
 
@@ -189,64 +200,71 @@ def backlash_turn(x: FloatArray, c: FloatArray, output_turn_rad: float) -> float
 
 
 @_compiled
-def encoder_sample(n: IntArray, c: FloatArray, angle_rad: float) -> float:
+def encoder_sample(n: IntArray, c: FloatArray, co: int, angle_rad: float) -> float:
     """Read the encoder at ``angle_rad`` (:class:`~twin.sensors.Encoder`): the count is the
     floor of the angle in counts; the windowed speed (c_k − c_{k−W})/(W·dt), rad/s."""
-    count = math.floor(angle_rad * c[ENCODER_COUNTS_PER_RAD])
+    count = math.floor(angle_rad * c[co + ENCODER_COUNTS_PER_RAD])
     n[ENCODER_COUNT] = count
     index = n[ENCODER_INDEX]
     oldest = n[ENCODER_WINDOW + index]
     n[ENCODER_WINDOW + index] = count
     index += 1
     n[ENCODER_INDEX] = 0 if index == n.size - ENCODER_WINDOW else index
-    return (count - oldest) * c[ENCODER_SPEED_GAIN]
+    return (count - oldest) * c[co + ENCODER_SPEED_GAIN]
 
 
 # ------------------------------------------------------------------------ speed control
 
 
 @_compiled
-def pid_step(x: FloatArray, c: FloatArray, e: float) -> float:
+def pid_step(x: FloatArray, xo: int, c: FloatArray, co: int, e: float) -> float:
     """One sample of the incremental PID, eq. 10 (:mod:`twin.control`), clamped at the output
-    limit, the clamped output carried as u(k−1)."""
-    e1 = x[PID_E1]
-    p = x[PID_KP] * (e - e1)
-    i = x[PID_KI] * e
-    d = x[PID_KD] * (e - 2.0 * e1 + x[PID_E2])
-    u = x[PID_U] + p + i + d
-    u_max = c[PID_LIMIT]
+    limit."""
+    e1 = x[xo + PID_E1]
+    p = x[xo + PID_KP] * (e - e1)
+    i = x[xo + PID_KI] * e
+    d = x[xo + PID_KD] * (e - 2.0 * e1 + x[xo + PID_E2])
+    u = x[xo + PID_U] + p + i + d
+    # Anti-windup: in the incremental form the controller's only memory of its integral is
+    # u(k−1). Carrying the clamped value means the integral stops growing while the output
+    # sits at the limit, and the first increment of the other sign leaves the limit at once;
+    # carrying the unclamped sum would keep accumulating error (windup) and hold the output
+    # at the limit long after the error has changed sign.
+    u_max = c[co + PID_LIMIT]
     if u > u_max:
         u = u_max
     elif u < -u_max:
         u = -u_max
     elif u != u:
         raise ValueError("PID output is NaN")
-    x[PID_E2] = e1
-    x[PID_E1] = e
-    x[PID_U] = u
+    x[xo + PID_E2] = e1
+    x[xo + PID_E1] = e
+    x[xo + PID_U] = u
     return u
 
 
 @_compiled
-def pid_update(x: FloatArray, c: FloatArray, setpoint: float, measurement: float) -> float:
+def pid_update(
+    x: FloatArray, xo: int, c: FloatArray, co: int, setpoint: float, measurement: float
+) -> float:
     """The plain incremental PID's sample on e = set point − measurement."""
-    return pid_step(x, c, setpoint - measurement)
+    return pid_step(x, xo, c, co, setpoint - measurement)
 
 
 @_compiled
 def fuzzy_tune(
-    c: FloatArray, tables: FloatArray, e: float, ec: float
+    c: FloatArray, co: int, tables: FloatArray, e: float, ec: float
 ) -> tuple[float, float, float]:
     """(Δkp, Δki, Δkd) of the fuzzy tuner (:mod:`twin.control`) for the error ``e`` and its
     rate ``ec``: the strongest rule's output, or the mean of maximum at a tie."""
-    n = c[TUNER_N]
-    inv_h = c[TUNER_INV_H]
-    x = e * c[TUNER_KE]
+    n = c[co + TUNER_N]
+    inv_h = c[co + TUNER_INV_H]
+    x = e * c[co + TUNER_KE]
     if x > n:
         x = n
     elif x < -n:
         x = -n
-    y = ec * c[TUNER_KEC]
+    y = ec * c[co + TUNER_KEC]
     if y > n:
         y = n
     elif y < -n:
@@ -262,7 +280,7 @@ def fuzzy_tune(
         j = 5
     g = q - j
     if f == 0.5 or g == 0.5:
-        return _fuzzy_tie(c, tables, i, f, j, g)
+        return _fuzzy_tie(c, co, tables, i, f, j, g)
     # The strongest rule is at the nearest peaks; its strength is min of the two memberships.
     if f > 0.5:
         i += 1
@@ -283,13 +301,13 @@ def fuzzy_tune(
 
 @_compiled
 def _fuzzy_tie(
-    c: FloatArray, tables: FloatArray, i: int, f: float, j: int, g: float
+    c: FloatArray, co: int, tables: FloatArray, i: int, f: float, j: int, g: float
 ) -> tuple[float, float, float]:
     """The general case (rare: an input exactly midway between two peaks): fire the four
     rules, take each output label's strength as the max over its rules, and return the mean of
     maximum, the centroid of the union of the plateaus of the labels at the top strength."""
-    n = c[TUNER_N]
-    h = c[TUNER_H]
+    n = c[co + TUNER_N]
+    h = c[co + TUNER_H]
     cells = np.array([7 * i + j, 7 * i + j + 1, 7 * i + 7 + j, 7 * i + 7 + j + 1])
     weights = np.array([min(1.0 - f, 1.0 - g), min(1.0 - f, g), min(f, 1.0 - g), min(f, g)])
     top = max(max(weights[0], weights[1]), max(weights[2], weights[3]))
@@ -327,15 +345,18 @@ def _fuzzy_tie(
             for k in range(merged):
                 centre += lows[k]
             centre /= merged
-        result[output] = centre * c[TUNER_SCALE_P + output]
+        result[output] = centre * c[co + TUNER_SCALE_P + output]
     return result[0], result[1], result[2]
 
 
 @_compiled
 def fuzzy_pid_update(
     x: FloatArray,
+    xo: int,
     c: FloatArray,
+    co: int,
     tuner: FloatArray,
+    to: int,
     tables: FloatArray,
     setpoint: float,
     measurement: float,
@@ -343,18 +364,20 @@ def fuzzy_pid_update(
     """The fuzzy PID's sample: every ``tuning_period`` samples the gains become the base gains
     plus the tuner's Δk (clipped at zero), then eq. 10 with them."""
     e = setpoint - measurement
-    count = x[PID_COUNT] - 1.0
+    count = x[xo + PID_COUNT] - 1.0
     if count <= 0.0:
-        count = c[FUZZY_PERIOD]
-        dkp, dki, dkd = fuzzy_tune(tuner, tables, e, (e - x[PID_E1]) * c[FUZZY_INV_DT])
-        kp = c[FUZZY_KP0] + dkp
-        ki = c[FUZZY_KI0] + dki
-        kd = c[FUZZY_KD0] + dkd
-        x[PID_KP] = kp if kp > 0.0 else 0.0
-        x[PID_KI] = ki if ki > 0.0 else 0.0
-        x[PID_KD] = kd if kd > 0.0 else 0.0
-    x[PID_COUNT] = count
-    return pid_step(x, c, e)
+        count = c[co + FUZZY_PERIOD]
+        dkp, dki, dkd = fuzzy_tune(
+            tuner, to, tables, e, (e - x[xo + PID_E1]) * c[co + FUZZY_INV_DT]
+        )
+        kp = c[co + FUZZY_KP0] + dkp
+        ki = c[co + FUZZY_KI0] + dki
+        kd = c[co + FUZZY_KD0] + dkd
+        x[xo + PID_KP] = kp if kp > 0.0 else 0.0
+        x[xo + PID_KI] = ki if ki > 0.0 else 0.0
+        x[xo + PID_KD] = kd if kd > 0.0 else 0.0
+    x[xo + PID_COUNT] = count
+    return pid_step(x, xo, c, co, e)
 
 
 # --------------------------------------------------------------------------- wheel drive
@@ -368,41 +391,32 @@ def wheel_step(s: FloatArray, p: FloatArray, n: IntArray, tables: FloatArray) ->
     wheel's turn, rad."""
     if s[WHEEL_FUZZY] != 0.0:
         voltage = fuzzy_pid_update(
-            s[WHEEL_FUZZY_PID : WHEEL_FUZZY_PID + FUZZY_PID_STATE],
-            p[WHEEL_P_FUZZY_PID : WHEEL_P_FUZZY_PID + FUZZY_PID_PARAMS],
-            p[WHEEL_P_TUNER : WHEEL_P_TUNER + TUNER_PARAMS],
+            s,
+            WHEEL_FUZZY_PID,
+            p,
+            WHEEL_P_FUZZY_PID,
+            p,
+            WHEEL_P_TUNER,
             tables,
             s[WHEEL_SETPOINT],
             s[WHEEL_MEASURED],
         )
     else:
-        voltage = pid_update(
-            s[WHEEL_PLAIN : WHEEL_PLAIN + PID_STATE],
-            p[WHEEL_P_PLAIN : WHEEL_P_PLAIN + PID_PARAMS],
-            s[WHEEL_SETPOINT],
-            s[WHEEL_MEASURED],
-        )
+        voltage = pid_update(s, WHEEL_PLAIN, p, WHEEL_P_PLAIN, s[WHEEL_SETPOINT], s[WHEEL_MEASURED])
     s[WHEEL_VOLTAGE] = voltage
-    motor = s[WHEEL_MOTOR : WHEEL_MOTOR + MOTOR_STATE]
-    motor_params = p[WHEEL_P_MOTOR : WHEEL_P_MOTOR + MOTOR_PARAMS]
-    speed_before = motor[MOTOR_W] * motor_params[MOTOR_INV_N]
-    speed_after = motor_step(motor, motor_params, voltage, 0.0)
+    speed_before = s[WHEEL_MOTOR + MOTOR_W] * p[WHEEL_P_MOTOR + MOTOR_INV_N]
+    speed_after = motor_step(s, WHEEL_MOTOR, p, WHEEL_P_MOTOR, voltage, 0.0)
     turn = 0.5 * (speed_before + speed_after) * p[WHEEL_DT]
-    encoder = p[WHEEL_P_ENCODER : WHEEL_P_ENCODER + ENCODER_PARAMS]
     if p[WHEEL_HAS_BACKLASH] == 0.0:
         angle = s[WHEEL_ANGLE] + turn
         s[WHEEL_ANGLE] = angle
         s[WHEEL_OUTPUT_ANGLE] = angle
-        s[WHEEL_MEASURED] = encoder_sample(n, encoder, angle)
+        s[WHEEL_MEASURED] = encoder_sample(n, p, WHEEL_P_ENCODER, angle)
         return turn
     output = s[WHEEL_OUTPUT_ANGLE] + turn
     s[WHEEL_OUTPUT_ANGLE] = output
-    s[WHEEL_MEASURED] = encoder_sample(n, encoder, output)
-    turn = backlash_turn(
-        s[WHEEL_BACKLASH : WHEEL_BACKLASH + BACKLASH_STATE],
-        p[WHEEL_P_BACKLASH : WHEEL_P_BACKLASH + BACKLASH_PARAMS],
-        turn,
-    )
+    s[WHEEL_MEASURED] = encoder_sample(n, p, WHEEL_P_ENCODER, output)
+    turn = backlash_turn(s, WHEEL_BACKLASH, p, WHEEL_P_BACKLASH, turn)
     s[WHEEL_ANGLE] += turn
     return turn
 

@@ -186,7 +186,9 @@ class DcMotor:
         ``load_torque_nm`` is an external torque at the wheel opposing positive rotation, held
         over the step like the voltage.
         """
-        return float(kernels.motor_step(self._x, self._c, float(voltage), float(load_torque_nm)))
+        return float(
+            kernels.motor_step(self._x, 0, self._c, 0, float(voltage), float(load_torque_nm))
+        )
 
     @property
     def current_a(self) -> float:
@@ -254,4 +256,4 @@ class Backlash:
 
     def wheel_turn(self, output_turn_rad: float) -> float:
         """The wheel's turn when the gearbox's output turns by ``output_turn_rad``."""
-        return float(kernels.backlash_turn(self._x, self._c, float(output_turn_rad)))
+        return float(kernels.backlash_turn(self._x, 0, self._c, 0, float(output_turn_rad)))

@@ -87,7 +87,7 @@ class Encoder:
 
     def sample(self, wheel_angle_rad: float) -> float:
         """Read the count at the current wheel angle; return the windowed speed in rad/s."""
-        return float(kernels.encoder_sample(self._n, self._c, float(wheel_angle_rad)))
+        return float(kernels.encoder_sample(self._n, self._c, 0, float(wheel_angle_rad)))
 
     @property
     def angle_rad(self) -> float:
