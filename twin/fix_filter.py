@@ -82,12 +82,16 @@ class FixFilter:
 
     __slots__ = (
         "P",
+        "_F",
+        "_FT",
+        "_Q",
         "_d_along",
         "_dt",
         "_dturn",
         "_g_ex",
         "_g_ey",
         "_g_heading",
+        "_h",
         "_q_across",
         "_q_along",
         "_q_bias",
@@ -108,6 +112,12 @@ class FixFilter:
         q_bias_rad2_per_s3: float,
     ) -> None:
         self.P: FloatArray = np.diag(np.square(np.asarray(sigmas, dtype=float)))
+        # F and Q of a flush, and H of a reading across the heading, kept: only the entries
+        # that change are set each time.
+        self._F: FloatArray = np.eye(STATES)
+        self._FT: FloatArray = self._F.T
+        self._Q: FloatArray = np.zeros((STATES, STATES))
+        self._h: FloatArray = np.zeros(STATES)
         self._q_along = q_along_m2_per_m
         self._q_across = q_across_m2_per_m
         self._q_heading = q_heading_rad2_per_s
@@ -156,32 +166,32 @@ class FixFilter:
         """Apply the steps accumulated since the last flush: P = F·P·Fᵀ + Q."""
         if self._dt == 0.0 and self._u == 0.0 and self._w == 0.0:
             return
-        F = np.eye(STATES)
+        F = self._F
         F[EX, HEADING] = self._u
         F[EY, HEADING] = self._w
         F[HEADING, BIAS] = -self._dt
         F[HEADING, SCALE] = -self._dturn
-        P = F @ self.P @ F.T
-        P[EX, EX] += self._q_xx
-        P[EX, EY] += self._q_xy
-        P[EY, EX] += self._q_xy
-        P[EY, EY] += self._q_yy
-        P[HEADING, HEADING] += self._q_heading * self._dt
-        P[BIAS, BIAS] += self._q_bias * self._dt
-        self.P = P
+        Q = self._Q
+        Q[EX, EX] = self._q_xx
+        Q[EX, EY] = Q[EY, EX] = self._q_xy
+        Q[EY, EY] = self._q_yy
+        Q[HEADING, HEADING] = self._q_heading * self._dt
+        Q[BIAS, BIAS] = self._q_bias * self._dt
+        # Q's other entries are zeros, which change no entry of F·P·Fᵀ they are added to.
+        self.P = F @ self.P @ self._FT + Q
         self._clear_steps()
 
     def across_variance(self, yaw_rad: float, lever_m: float) -> float:
         """Variance of a point ``lever_m`` ahead of the axle, across the heading ``yaw_rad``,
         m² (the sensor bar's, with the bar's offset as the lever)."""
         self.flush()
-        h = self.across_row(yaw_rad, lever_m)
+        h = _across_row(self._h, yaw_rad, lever_m)
         return float(h @ self.P @ h)
 
     @staticmethod
     def across_row(yaw_rad: float, lever_m: float) -> FloatArray:
         """H of a reading across the heading ``yaw_rad`` at ``lever_m`` ahead of the axle."""
-        return np.array([-math.sin(yaw_rad), math.cos(yaw_rad), lever_m, 0.0, 0.0])
+        return _across_row(np.zeros(STATES), yaw_rad, lever_m)
 
     def update(
         self,
@@ -261,3 +271,12 @@ class FixFilter:
         """1σ of one state now (after the steps so far)."""
         self.flush()
         return math.sqrt(max(float(self.P[index, index]), 0.0))
+
+
+def _across_row(h: FloatArray, yaw_rad: float, lever_m: float) -> FloatArray:
+    """``h`` (zeros beyond the heading's entry) made H of a reading across the heading
+    ``yaw_rad`` at ``lever_m`` ahead of the axle: [−sin ψ, cos ψ, a, 0, 0]."""
+    h[EX] = -math.sin(yaw_rad)
+    h[EY] = math.cos(yaw_rad)
+    h[HEADING] = lever_m
+    return h

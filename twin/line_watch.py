@@ -19,6 +19,8 @@ On entering ``lost`` the response is the configured one (``stop``, ``sweep`` or 
 :class:`~twin.snapshot.LineEvent`.
 """
 
+from collections.abc import Callable
+
 from twin.snapshot import LineEvent, LineStatus, Pose
 
 LOCKED = "locked"
@@ -122,8 +124,9 @@ class LineWatch:
         self.missed_in_row = max(self.missed_in_row, self._lost_after)
         self._enter(LOST, t, reason, estimate)
 
-    def judge(self, t: float, estimate: Pose, reason: str = "") -> None:
-        """Work out the state from the misses and σ_c (set before)."""
+    def judge(self, t: float, estimate: Pose | Callable[[], Pose], reason: str = "") -> None:
+        """Work out the state from the misses and σ_c (set before); ``estimate`` is the
+        estimate now, or what gives it (asked only when the state changes)."""
         if self.state == OFF:
             return
         sigma = self.cross_sigma_m
@@ -151,7 +154,9 @@ class LineWatch:
             self.response = "none"
         self._enter(state, t, why, estimate)
 
-    def _enter(self, state: str, t: float, reason: str, estimate: Pose) -> None:
+    def _enter(
+        self, state: str, t: float, reason: str, estimate: Pose | Callable[[], Pose]
+    ) -> None:
         if state == self.state:
             return
         self._events.append(
@@ -162,7 +167,7 @@ class LineWatch:
                 reason=reason,
                 missed_in_row=self.missed_in_row,
                 cross_sigma_m=self.cross_sigma_m,
-                estimate=estimate,
+                estimate=estimate if isinstance(estimate, Pose) else estimate(),
             )
         )
         self.state = state

@@ -551,16 +551,14 @@ class NailNavigation:
     def watch(self, t: float, estimate: NavigationEstimate, enabled: bool) -> None:
         """At the guidance rate: the covariance brought up to date, the misses (while the
         correction is on) and the line state."""
-        fixes = self.fixes
-        fixes.flush()
         line = self.line
         line.cross_sigma_m = math.sqrt(
-            max(fixes.across_variance(estimate.yaw, self._bar_offset), 0)
+            max(self.fixes.across_variance(estimate.yaw, self._bar_offset), 0)
         )
         if not enabled:
             return
         self._watch_for_misses(t, estimate)
-        line.judge(t, estimate.pose())
+        line.judge(t, estimate.pose)
 
     @property
     def capture_range_m(self) -> float:
