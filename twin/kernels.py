@@ -496,3 +496,156 @@ def drive_steps(
             slip_left[slip_left_index + k],
             slip_right[slip_right_index + k],
         )
+
+
+# ---------------------------------------------------------------------------------- paths
+
+#: A path's segments (:class:`~twin.paths.Path`), rows by segment: start x, start y, the
+#: vector to the end (x, y), the length and 1/length².
+SEGMENT_AX, SEGMENT_AY, SEGMENT_DX, SEGMENT_DY, SEGMENT_LENGTH, SEGMENT_INV_LENGTH2 = range(6)
+SEGMENT_ROWS = 6
+
+
+@_compiled
+def _bisect_right(values: FloatArray, x: float) -> int:
+    """Python's ``bisect.bisect_right`` on a sorted array."""
+    lo = 0
+    hi = values.size
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if x < values[mid]:
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo
+
+
+@_compiled
+def _bisect_left(values: FloatArray, x: float) -> int:
+    """Python's ``bisect.bisect_left`` on a sorted array."""
+    lo = 0
+    hi = values.size
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if values[mid] < x:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@_compiled
+def lap_and_station(
+    s_unwrapped: float, length: float, stations: FloatArray, snap: float
+) -> tuple[float, float]:
+    """The start k·L of the lap an unwrapped station of a closed path lies in, and its station
+    within the lap (0 ≤ s < L), put back on a vertex (``stations``) within ``snap`` of it
+    (:meth:`twin.paths.Path.lap_and_station`)."""
+    if not math.isfinite(s_unwrapped):
+        raise ValueError("the station must be finite")
+    base = math.floor(s_unwrapped / length) * length
+    s = s_unwrapped - base
+    i = _bisect_left(stations, s)
+    for j in range(i - 1, i + 1):
+        if 0 <= j < stations.size and abs(stations[j] - s) <= snap:
+            s = stations[j]
+            break
+    if s >= length:
+        base += length
+        s -= length
+    return base, s
+
+
+@_compiled
+def _search_range(
+    x: float,
+    y: float,
+    a: float,
+    b: float,
+    base: float,
+    segments: FloatArray,
+    stations: FloatArray,
+) -> tuple[float, float, int, float]:
+    """The nearest point to (x, y) among the in-lap stations a ≤ s ≤ b (0 ≤ a ≤ b ≤ L): its
+    station plus ``base``, its squared distance, its segment and its distance along it."""
+    last = segments.shape[1] - 1
+    i_lo = min(max(_bisect_right(stations, a) - 1, 0), last)
+    i_hi = min(max(_bisect_left(stations, b) - 1, i_lo), last)
+    best_d2 = math.inf
+    best_i = i_lo
+    best_t = 0.0
+    for i in range(i_lo, i_hi + 1):
+        dx = segments[SEGMENT_DX, i]
+        dy = segments[SEGMENT_DY, i]
+        rx = x - segments[SEGMENT_AX, i]
+        ry = y - segments[SEGMENT_AY, i]
+        t = (rx * dx + ry * dy) * segments[SEGMENT_INV_LENGTH2, i]
+        t_min = 0.0
+        t_max = 1.0
+        if i == i_lo:
+            t_min = (a - stations[i]) / segments[SEGMENT_LENGTH, i]
+            if t_min < 0.0:
+                t_min = 0.0
+        if i == i_hi:
+            t_max = (b - stations[i]) / segments[SEGMENT_LENGTH, i]
+            if t_max > 1.0:
+                t_max = 1.0
+            if t_max < t_min:
+                t_max = t_min
+        if t < t_min:
+            t = t_min
+        elif t > t_max:
+            t = t_max
+        ex = rx - t * dx
+        ey = ry - t * dy
+        d2 = ex * ex + ey * ey
+        if d2 < best_d2:
+            best_d2 = d2
+            best_i = i
+            best_t = t
+    along = best_t * segments[SEGMENT_LENGTH, best_i]
+    return stations[best_i] + along + base, best_d2, best_i, along
+
+
+@_compiled
+def path_search(
+    x: float,
+    y: float,
+    s_lo: float,
+    s_hi: float,
+    closed: bool,
+    length: float,
+    segments: FloatArray,
+    stations: FloatArray,
+    snap: float,
+) -> tuple[float, float, int, float]:
+    """Nearest point of a path among the stations s ∈ [s_lo, s_hi]
+    (:meth:`twin.paths.Path.search`): (s, squared distance, segment, distance along it)."""
+    if s_hi < s_lo:
+        s_hi = s_lo
+    if not closed:
+        a = min(max(s_lo, 0.0), length)
+        b = min(max(s_hi, 0.0), length)
+        return _search_range(x, y, a, b, 0.0, segments, stations)
+    if s_hi - s_lo >= length:
+        base = math.floor(s_lo / length) * length
+        s_u, d2, i, along = _search_range(x, y, 0.0, length, 0.0, segments, stations)
+        s_u += base
+        if s_u < s_lo:
+            s_u += length
+        return s_u, d2, i, along
+    base, a = lap_and_station(s_lo, length, stations, snap)
+    b = s_hi - base
+    if b <= length:
+        return _search_range(x, y, a, b, base, segments, stations)
+    first = _search_range(x, y, a, length, base, segments, stations)
+    second = _search_range(x, y, 0.0, b - length, base + length, segments, stations)
+    return first if first[1] <= second[1] else second
+
+
+@_compiled
+def path_nearest(
+    x: float, y: float, segments: FloatArray, stations: FloatArray
+) -> tuple[float, float, int, float]:
+    """Nearest point of the whole path (one lap of a closed one)."""
+    return _search_range(x, y, 0.0, stations[stations.size - 1], 0.0, segments, stations)

@@ -42,6 +42,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from pydantic import Field, field_validator, model_validator
 
+from twin import kernels
 from twin.frames import wrap_angle, wrap_angles
 from twin.frozen import FrozenModel
 
@@ -64,8 +65,6 @@ CURVE_LENGTH_M = 10.5
 CURVE_HEADING_SWING_RAD = math.pi
 CURVE_SAMPLES = 525
 
-#: Local searches over at most this many segments run in plain Python; wider ones in numpy.
-_PYTHON_SEARCH_MAX = 40
 #: How near (relative to the path length) an in-lap station must be to a vertex to be taken
 #: for it: rounding of k·L + s grows with k, and 1e-10 of a 10 m loop (0.001 µm) stays far
 #: below anything physical for millions of laps.
@@ -298,16 +297,25 @@ class Path:
             self.turn_angles,
         ):
             array.setflags(write=False)
-        # Plain-float copies for the per-call hot paths.
+        # Plain-float copies for the per-call hot paths, and the arrays the compiled search
+        # takes (twin.kernels).
         self._ax: list[float] = starts[:, 0].tolist()
         self._ay: list[float] = starts[:, 1].tolist()
         self._dx: list[float] = vectors[:, 0].tolist()
         self._dy: list[float] = vectors[:, 1].tolist()
         self._len: list[float] = lengths.tolist()
-        self._inv_len2: list[float] = (1.0 / lengths**2).tolist()
         self._heading: list[float] = h.tolist()
         self._s: list[float] = self.s.tolist()
-        self._inv_len2_np: FloatArray = 1.0 / lengths**2
+        segments = np.zeros((kernels.SEGMENT_ROWS, self.n_segments))
+        segments[kernels.SEGMENT_AX] = starts[:, 0]
+        segments[kernels.SEGMENT_AY] = starts[:, 1]
+        segments[kernels.SEGMENT_DX] = vectors[:, 0]
+        segments[kernels.SEGMENT_DY] = vectors[:, 1]
+        segments[kernels.SEGMENT_LENGTH] = lengths
+        segments[kernels.SEGMENT_INV_LENGTH2] = 1.0 / lengths**2
+        self._segments: FloatArray = segments
+        self._stations: FloatArray = self.s.copy()
+        self._snap = _VERTEX_SNAP * max(1.0, self.length)
 
     @classmethod
     def from_config(cls, config: PathConfig) -> Path:
@@ -424,7 +432,7 @@ class Path:
         follows the leg the hint is on even where another leg passes closer.
         """
         if hint_s is None:
-            s_u, d2, i, along = self._search_np(x, y, 0, self.n_segments - 1, 0.0, self.length)
+            s_u, d2, i, along = kernels.path_nearest(x, y, self._segments, self._stations)
         else:
             w = 0.5 if window_m is None else window_m
             if not (w >= 0.0):
@@ -454,28 +462,19 @@ class Path:
         On a closed path the stations may lie outside [0, L) (unwrapped, laps apart) and the
         returned station is in the same unwrapped frame; on an open path they are clamped to
         [0, L]. Returns (s, squared distance, segment, distance along the segment).
+        (:func:`twin.kernels.path_search`.)
         """
-        L = self.length
-        if s_hi < s_lo:
-            s_hi = s_lo
-        if not self.closed:
-            a = min(max(s_lo, 0.0), L)
-            b = min(max(s_hi, 0.0), L)
-            return self._search_range(x, y, a, b, 0.0)
-        if s_hi - s_lo >= L:
-            base = math.floor(s_lo / L) * L
-            s_u, d2, i, along = self._search_np(x, y, 0, self.n_segments - 1, 0.0, L)
-            s_u += base
-            if s_u < s_lo:
-                s_u += L
-            return s_u, d2, i, along
-        base, a = self.lap_and_station(s_lo)
-        b = s_hi - base
-        if b <= L:
-            return self._search_range(x, y, a, b, base)
-        first = self._search_range(x, y, a, L, base)
-        second = self._search_range(x, y, 0.0, b - L, base + L)
-        return first if first[1] <= second[1] else second
+        return kernels.path_search(
+            float(x),
+            float(y),
+            float(s_lo),
+            float(s_hi),
+            self.closed,
+            self.length,
+            self._segments,
+            self._stations,
+            self._snap,
+        )
 
     def lap_and_station(self, s_unwrapped: float) -> tuple[float, float]:
         """The start k·L of the lap an unwrapped station of a closed path lies in, and its
@@ -485,89 +484,9 @@ class Path:
         trapezoid, s_2 at the fifth lap, and L itself at the tenth): a window that starts at a
         corner would then start on the leg before it, so that a vehicle turning on the spot
         there is measured against that leg one tick and the next leg the other, and a stop at
-        the corner would be found again after it was passed."""
-        L = self.length
-        base = math.floor(s_unwrapped / L) * L
-        s = s_unwrapped - base
-        s_list = self._s
-        i = bisect.bisect_left(s_list, s)
-        tolerance = _VERTEX_SNAP * max(1.0, L)
-        for j in (i - 1, i):
-            if 0 <= j < len(s_list) and abs(s_list[j] - s) <= tolerance:
-                s = float(s_list[j])
-                break
-        if s >= L:
-            base += L
-            s -= L
-        return base, s
-
-    def _search_range(
-        self, x: float, y: float, a: float, b: float, base: float
-    ) -> tuple[float, float, int, float]:
-        """Nearest point with in-lap stations a ≤ s ≤ b (0 ≤ a ≤ b ≤ L); ``base`` is added."""
-        s_list = self._s
-        m1 = self.n_segments - 1
-        i_lo = min(max(bisect.bisect_right(s_list, a) - 1, 0), m1)
-        i_hi = min(max(bisect.bisect_left(s_list, b) - 1, i_lo), m1)
-        if i_hi - i_lo >= _PYTHON_SEARCH_MAX:
-            s_u, d2, i, along = self._search_np(x, y, i_lo, i_hi, a, b)
-            return s_u + base, d2, i, along
-        ax, ay, dx, dy = self._ax, self._ay, self._dx, self._dy
-        lens, inv2 = self._len, self._inv_len2
-        best_d2 = math.inf
-        best_i = i_lo
-        best_t = 0.0
-        for i in range(i_lo, i_hi + 1):
-            rx = x - ax[i]
-            ry = y - ay[i]
-            t = (rx * dx[i] + ry * dy[i]) * inv2[i]
-            t_min = 0.0
-            t_max = 1.0
-            if i == i_lo:
-                t_min = (a - s_list[i]) / lens[i]
-                if t_min < 0.0:
-                    t_min = 0.0
-            if i == i_hi:
-                t_max = (b - s_list[i]) / lens[i]
-                if t_max > 1.0:
-                    t_max = 1.0
-                if t_max < t_min:
-                    t_max = t_min
-            if t < t_min:
-                t = t_min
-            elif t > t_max:
-                t = t_max
-            ex = rx - t * dx[i]
-            ey = ry - t * dy[i]
-            d2 = ex * ex + ey * ey
-            if d2 < best_d2:
-                best_d2 = d2
-                best_i = i
-                best_t = t
-        along = best_t * lens[best_i]
-        return s_list[best_i] + along + base, best_d2, best_i, along
-
-    def _search_np(
-        self, x: float, y: float, i_lo: int, i_hi: int, a: float, b: float
-    ) -> tuple[float, float, int, float]:
-        """Vectorised nearest point over segments i_lo … i_hi with stations in [a, b]."""
-        sl = slice(i_lo, i_hi + 1)
-        starts = self.segment_starts[sl]
-        vec = self.segment_vectors[sl]
-        lens = self.segment_lengths[sl]
-        s0 = self.s[sl]
-        rx = x - starts[:, 0]
-        ry = y - starts[:, 1]
-        t = (rx * vec[:, 0] + ry * vec[:, 1]) * self._inv_len2_np[sl]
-        t_min = np.clip((a - s0) / lens, 0.0, 1.0)
-        t_max = np.maximum(np.clip((b - s0) / lens, 0.0, 1.0), t_min)
-        t = np.minimum(np.maximum(t, t_min), t_max)
-        ex = rx - t * vec[:, 0]
-        ey = ry - t * vec[:, 1]
-        d2 = ex * ex + ey * ey
-        k = int(np.argmin(d2))
-        along = float(t[k] * lens[k])
-        return float(s0[k]) + along, float(d2[k]), i_lo + k, along
+        the corner would be found again after it was passed. (:func:`twin.kernels.lap_and_station`.)
+        """
+        return kernels.lap_and_station(float(s_unwrapped), self.length, self._stations, self._snap)
 
     # ------------------------------------------------------------------ export
 
