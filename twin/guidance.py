@@ -516,6 +516,12 @@ class PathFollower:
         self._clock_s = 0.0
         self._moved_at_s = 0.0
         self._moved_progress = start
+        # What the last command said beyond the state above (none yet: at rest).
+        self._stalled = False
+        self._cross_track = 0.0
+        self._lookahead_m = self.config.lookahead_min_m
+        self._heading_error = 0.0
+        self._wheels = (0.0, 0.0)
 
     # ------------------------------------------------------------------ overrides
 
@@ -637,12 +643,25 @@ class PathFollower:
 
     def command(self, x: float, y: float, yaw: float, dt_s: float | None = None) -> GuidanceCommand:
         """The command for the (estimated) pose x, y (m), yaw (rad); advances the progress."""
+        self.steer(x, y, yaw, dt_s)
+        return self.last_command()
+
+    def steer(
+        self, x: float, y: float, yaw: float, dt_s: float | None = None
+    ) -> tuple[float, float]:
+        """:meth:`command`'s wheel ground speeds (left, right), m/s; the rest of the command
+        is kept for :meth:`last_command` (built only when asked)."""
         cfg = self.config
         dt = cfg.period_s if dt_s is None else dt_s
         v_prev = self._v
         w_prev = self._omega
         mode, s_u, e, psi_r, kappa = self._reference_point(x, y, v_prev, dt)
-        ell = self._lookahead(v_prev)
+        # The look-ahead ℓ = clamp(ℓ_min + g·v, ℓ_min, ℓ_max), m.
+        ell = cfg.lookahead_min_m + cfg.lookahead_gain_s * v_prev
+        if ell > cfg.lookahead_max_m:
+            ell = cfg.lookahead_max_m
+        elif ell < cfg.lookahead_min_m:
+            ell = cfg.lookahead_min_m
         epsi = wrap_angle(yaw - psi_r)
         dpsi = wrap_angle(psi_r - math.atan2(e, ell) - yaw)
         # Turns on the spot aim with the longest look-ahead: the aim is then insensitive to
@@ -654,11 +673,38 @@ class PathFollower:
             mode = "sweep" if self._sweep_turns else "pivot"
         if self._halted and mode != "finished":
             mode = "halt"
+        turning = mode == "pivot" or mode == "sweep"
         v_t = self._speed_target(mode, s_u, x, y, yaw, dpsi, v_prev, dt)
-        v = self._limit_speed(v_t, v_prev, mode, dt)
+        # The speed within |Δv| ≤ a·T of the last (a bound taken only when strictly past it, as
+        # min and max do), and not backwards but to hold a pivot.
+        v = v_t
+        if v_prev - cfg.max_decel_m_s2 * dt > v:
+            v = v_prev - cfg.max_decel_m_s2 * dt
+        if v_prev + cfg.max_accel_m_s2 * dt < v:
+            v = v_prev + cfg.max_accel_m_s2 * dt
+        if v < 0.0 and not turning:
+            v = 0.0
         w_t = self._yaw_rate_target(mode, v, e, kappa, epsi, dpsi, dpsi_spot, ell, w_prev)
-        w = self._limit_yaw_rate(w_t, w_prev, dt)
-        v, w = self._within_wheel_limit(v, w)
+        # The yaw rate within |Δω| ≤ α·T of the last and |ω| ≤ ω_max.
+        da = cfg.max_yaw_accel_rad_s2 * dt
+        w = w_t
+        if w_prev - da > w:
+            w = w_prev - da
+        if w_prev + da < w:
+            w = w_prev + da
+        w_max = cfg.max_yaw_rate_rad_s
+        if w > w_max:
+            w = w_max
+        elif w < -w_max:
+            w = -w_max
+        # v and ω scaled down together if a wheel, at |v| + |ω|·D/2, would exceed its limit.
+        half_track = self._half_track
+        wheel = abs(v) + abs(w) * half_track
+        limit = cfg.max_wheel_speed_m_s
+        if wheel > limit:
+            scale = limit / wheel
+            v *= scale
+            w *= scale
 
         self._v = v
         self._omega = w
@@ -666,33 +712,58 @@ class PathFollower:
         self._s = s_u
         if s_u > self._progress:
             self._progress = s_u
-        path = self.path
-        s_m = s_u % path.length if path.closed else s_u
         finished = mode == "finished" and v == 0.0 and w == 0.0
-        return GuidanceCommand(
-            v_m_s=v,
-            omega_rad_s=w,
-            left_wheel_m_s=v - w * self._half_track,
-            right_wheel_m_s=v + w * self._half_track,
-            s_m=s_m,
-            cross_track_m=e,
-            progress_m=self._progress,
-            finished=finished,
-            heading_error_rad=dpsi_spot if mode in ("pivot", "sweep") else dpsi,
-            lookahead_m=ell,
-            mode=mode,
-            stalled=self._watch_progress(dt, finished),
-        )
-
-    def _watch_progress(self, dt: float, finished: bool) -> bool:
-        """Whether the run has stalled: under ``stall_distance_m`` of progress in the last
-        ``stall_after_s``, unfinished."""
+        # The stall watch: under ``stall_distance_m`` of progress in the last
+        # ``stall_after_s``, unfinished.
         self._clock_s += dt
-        if finished or self._progress - self._moved_progress >= self.config.stall_distance_m:
+        if finished or self._progress - self._moved_progress >= cfg.stall_distance_m:
             self._moved_progress = self._progress
             self._moved_at_s = self._clock_s
-            return False
-        return self._clock_s - self._moved_at_s >= self.config.stall_after_s
+            self._stalled = False
+        else:
+            self._stalled = self._clock_s - self._moved_at_s >= cfg.stall_after_s
+        self._cross_track = e
+        self._lookahead_m = ell
+        self._heading_error = dpsi_spot if turning else dpsi
+        left = v - w * half_track
+        right = v + w * half_track
+        self._wheels = (left, right)
+        return left, right
+
+    def last_command(self) -> GuidanceCommand:
+        """The command of the last :meth:`steer` (or :meth:`command`)."""
+        path = self.path
+        s_u = self._s
+        left, right = self._wheels
+        return GuidanceCommand(
+            v_m_s=self._v,
+            omega_rad_s=self._omega,
+            left_wheel_m_s=left,
+            right_wheel_m_s=right,
+            s_m=s_u % path.length if path.closed else s_u,
+            cross_track_m=self._cross_track,
+            progress_m=self._progress,
+            finished=self.finished,
+            heading_error_rad=self._heading_error,
+            lookahead_m=self._lookahead_m,
+            mode=self._mode,
+            stalled=self._stalled,
+        )
+
+    @property
+    def v_m_s(self) -> float:
+        """The forward speed commanded last, m/s."""
+        return self._v
+
+    @property
+    def omega_rad_s(self) -> float:
+        """The yaw rate commanded last, rad/s."""
+        return self._omega
+
+    @property
+    def stalled(self) -> bool:
+        """No progress for ``stall_after_s`` while not finished, at the last command."""
+        return self._stalled
 
     def _sweep_turn(self, psi_r: float, yaw: float, v_prev: float, w_prev: float) -> float:
         """The heading still to turn to the sweep's current target; the next target once
@@ -763,16 +834,6 @@ class PathFollower:
         reference = self._reference(x, y, self._s_clear, hi)
         self._hold = self.path.point_at(self._s_clear)
         return reference
-
-    def _lookahead(self, v_prev: float) -> float:
-        """The look-ahead ℓ = clamp(ℓ_min + g·v, ℓ_min, ℓ_max), m."""
-        cfg = self.config
-        ell = cfg.lookahead_min_m + cfg.lookahead_gain_s * v_prev
-        if ell > cfg.lookahead_max_m:
-            ell = cfg.lookahead_max_m
-        elif ell < cfg.lookahead_min_m:
-            ell = cfg.lookahead_min_m
-        return ell
 
     def _next_mode(self, mode: Mode, dpsi_spot: float, v_prev: float, w_prev: float) -> Mode:
         """Whether to turn on the spot: at the first call when misaligned, while driving when
@@ -851,16 +912,6 @@ class PathFollower:
         creep = cfg.creep_speed_m_s
         return min(max(cfg.pivot_hold_gain_1_s * along, -creep), creep)
 
-    def _limit_speed(self, v_t: float, v_prev: float, mode: Mode, dt: float) -> float:
-        """The speed within |Δv| ≤ a·T of the last, and not backwards but to hold a pivot."""
-        cfg = self.config
-        a_up = cfg.max_accel_m_s2 * dt
-        a_down = cfg.max_decel_m_s2 * dt
-        v = min(max(v_t, v_prev - a_down), v_prev + a_up)
-        if v < 0.0 and mode not in ("pivot", "sweep"):
-            v = 0.0
-        return v
-
     def _yaw_rate_target(
         self,
         mode: Mode,
@@ -900,25 +951,3 @@ class PathFollower:
             - ell / (ell * ell + e * e) * math.sin(epsi)
             + cfg.heading_gain / ell * dpsi
         )
-
-    def _limit_yaw_rate(self, w_t: float, w_prev: float, dt: float) -> float:
-        """The yaw rate within |Δω| ≤ α·T of the last and |ω| ≤ ω_max."""
-        cfg = self.config
-        da = cfg.max_yaw_accel_rad_s2 * dt
-        w = min(max(w_t, w_prev - da), w_prev + da)
-        w_max = cfg.max_yaw_rate_rad_s
-        if w > w_max:
-            w = w_max
-        elif w < -w_max:
-            w = -w_max
-        return w
-
-    def _within_wheel_limit(self, v: float, w: float) -> tuple[float, float]:
-        """v and ω scaled down together if a wheel, at |v| + |ω|·D/2, would exceed its limit."""
-        wheel = abs(v) + abs(w) * self._half_track
-        limit = self.config.max_wheel_speed_m_s
-        if wheel > limit:
-            scale = limit / wheel
-            v *= scale
-            w *= scale
-        return v, w

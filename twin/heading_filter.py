@@ -140,8 +140,8 @@ class HeadingFilter:
         self._H = kf.H
         self._u = np.zeros((2, 1))
         self._heading_r = np.array([[config.r_nail_heading_rad2]])
-        self.last_innovation_rad = 0.0
-        self.last_innovation_var_rad2 = float(config.r_gyro_angle_rad2)
+        # Before the first update the innovation is 0 and its variance R.
+        kf.S = kf.R.copy()
 
     def predict(self, odometry_yaw_rate_rad_s: float, drift_rate_rad_s: float = 0.0) -> None:
         """Eqs. 2 and 6 with U = [(R/D)(ω_R − ω_L), β̇]ᵀ.
@@ -158,8 +158,16 @@ class HeadingFilter:
         """Eqs. 7–9 with Z = the inertial unit's angle."""
         # Z is one number (dim_z = 1): given H, filterpy takes it as is, with no reshaping.
         self.kf.update(gyro_angle_rad, H=self._H)
-        self.last_innovation_rad = float(self.kf.y[0, 0])
-        self.last_innovation_var_rad2 = float(self.kf.S[0, 0])
+
+    @property
+    def last_innovation_rad(self) -> float:
+        """The innovation of the last update, Z − H·X⁻, rad."""
+        return float(self.kf.y[0, 0])
+
+    @property
+    def last_innovation_var_rad2(self) -> float:
+        """Its variance S = H·P⁻·Hᵀ + R, rad²."""
+        return float(self.kf.S[0, 0])
 
     def reset_heading(self, heading_rad: float) -> None:
         """Set the heading to a fix, and move the difference into the drift state.

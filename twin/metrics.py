@@ -125,12 +125,12 @@ class PathTracking:
         """One sample at the true position (x, y), with the two heading errors against the
         truth and the guidance's progress along the path (which counts the laps)."""
         path = self._path
-        near = path.nearest(x, y, hint_s=self._s, window_m=TRUTH_SEARCH_WINDOW_M)
-        self._s = near.s
-        self.ref_x, self.ref_y, self.cross_track_m = near.x, near.y, near.cross_track_m
-        self.metrics.add(
-            x - near.x, y - near.y, near.cross_track_m, heading_error, inertial_heading_error
+        s, ref_x, ref_y, cross_track, _heading, _segment = path.nearest_fields(
+            x, y, self._s, TRUTH_SEARCH_WINDOW_M
         )
+        self._s = s
+        self.ref_x, self.ref_y, self.cross_track_m = ref_x, ref_y, cross_track
+        self.metrics.add(x - ref_x, y - ref_y, cross_track, heading_error, inertial_heading_error)
         if path.closed:
             self.metrics.laps = int(progress_m // path.length)
 
@@ -167,10 +167,12 @@ class MeasuringInstrument:
         sigma = self.sigma_m
         mx = x + sigma * self._draw.next()
         my = y + sigma * self._draw.next()
-        near = self._path.nearest(mx, my, hint_s=self._s, window_m=TRUTH_SEARCH_WINDOW_M)
-        self._s = near.s
-        self._sum_dx += abs(mx - near.x)
-        self._sum_dy += abs(my - near.y)
+        s, ref_x, ref_y, _cross, _heading, _segment = self._path.nearest_fields(
+            mx, my, self._s, TRUTH_SEARCH_WINDOW_M
+        )
+        self._s = s
+        self._sum_dx += abs(mx - ref_x)
+        self._sum_dy += abs(my - ref_y)
         self.samples += 1
 
     @property

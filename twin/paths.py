@@ -431,8 +431,24 @@ class Path:
         ``window_m`` (default 0.5 m) of ``hint_s`` are, wrapping on a closed path: the result
         follows the leg the hint is on even where another leg passes closer.
         """
+        s, nx, ny, cross_track, heading, segment = self.nearest_fields(x, y, hint_s, window_m)
+        return NearestPoint(
+            s=s, x=nx, y=ny, cross_track_m=cross_track, heading=heading, segment=segment
+        )
+
+    def nearest_fields(
+        self,
+        x: float,
+        y: float,
+        hint_s: float | None = None,
+        window_m: float | None = None,
+    ) -> tuple[float, float, float, float, float, int]:
+        """:meth:`nearest`'s fields as a tuple (s, x, y, cross_track_m, heading, segment),
+        without building the record (for the callers that sample it at every step)."""
         if hint_s is None:
-            s_u, d2, i, along = kernels.path_nearest(x, y, self._segments, self._stations)
+            s_u, d2, i, along = kernels.path_nearest(
+                float(x), float(y), self._segments, self._stations
+            )
         else:
             w = 0.5 if window_m is None else window_m
             if not (w >= 0.0):
@@ -445,14 +461,7 @@ class Path:
         ny = self._ay[i] + t * self._dy[i]
         cross = self._dx[i] * (y - ny) - self._dy[i] * (x - nx)
         dist = math.sqrt(d2)
-        return NearestPoint(
-            s=s,
-            x=nx,
-            y=ny,
-            cross_track_m=-dist if cross < 0.0 else dist,
-            heading=self._heading[i],
-            segment=i,
-        )
+        return s, nx, ny, -dist if cross < 0.0 else dist, self._heading[i], i
 
     def search(
         self, x: float, y: float, s_lo: float, s_hi: float

@@ -41,7 +41,7 @@ import math
 from twin.config import ModeConfig, TwinConfig
 from twin.drive import DriveTrain, WheelDrive
 from twin.frames import wrap_angle
-from twin.guidance import GuidanceCommand, PathFollower
+from twin.guidance import PathFollower
 from twin.heading_filter import HeadingFilter
 from twin.magnets import SensorBar, calibrate
 from twin.metrics import PathTracking
@@ -134,7 +134,6 @@ class Twin:
         self._sweeps = 0
 
         self._follower = PathFollower(cfg.guidance, self.path, vehicle.track_width_m)
-        self._command: GuidanceCommand | None = None
         self._tracking = PathTracking(self.path, x0, y0)
         self._mode = cfg.mode
         self._route(cfg.mode)
@@ -188,7 +187,7 @@ class Twin:
     @property
     def finished(self) -> bool:
         """The vehicle has reached the end of an open path."""
-        return self._command is not None and self._command.finished
+        return self._follower.finished
 
     def _route(self, mode: ModeConfig) -> None:
         """Route the wheel loops and the heading in use by the mode."""
@@ -235,8 +234,9 @@ class Twin:
         t = self._k * self._dt
         truth = self._truth
         gyro = self._gyro
-        gyro.sample((truth.yaw - self._yaw_at_nav) / self._nav_dt, t)
-        self._yaw_at_nav = truth.yaw
+        yaw = truth.yaw
+        gyro.sample((yaw - self._yaw_at_nav) / self._nav_dt, t)
+        self._yaw_at_nav = yaw
         odometry = self._odometry
         ds, dyaw = odometry.update(self._left.encoder.count, self._right.encoder.count)
         nails = self._nails
@@ -261,22 +261,22 @@ class Twin:
         estimate = self._estimate
         self._nails.watch(self.time_s, estimate, self._mode.nail_correction)
         self._respond_to_line()
-        command = self._follower.command(estimate.x, estimate.y, estimate.yaw, self._guide_dt)
-        self._command = command
-        self._left.setpoint_rad_s = command.left_wheel_m_s / self._r_nominal
-        self._right.setpoint_rad_s = command.right_wheel_m_s / self._r_nominal
+        follower = self._follower
+        left, right = follower.steer(estimate.x, estimate.y, estimate.yaw, self._guide_dt)
+        self._left.setpoint_rad_s = left / self._r_nominal
+        self._right.setpoint_rad_s = right / self._r_nominal
         if self._k == 0:
             return
-        truth = self._truth
-        if not (math.isfinite(truth.x) and math.isfinite(truth.y) and math.isfinite(estimate.x)):
+        x, y, yaw = self._truth.xy_yaw
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(estimate.x)):
             raise TwinDivergedError(f"non-finite pose at t = {self.time_s:.3f} s")
-        if not command.finished:
+        if not follower.finished:
             self._tracking.sample(
-                truth.x,
-                truth.y,
-                estimate.yaw - truth.yaw,
-                estimate.inertial_yaw_rad - truth.yaw,
-                command.progress_m,
+                x,
+                y,
+                estimate.yaw - yaw,
+                estimate.inertial_yaw_rad - yaw,
+                follower.progress_m,
             )
 
     def _respond_to_line(self) -> None:
@@ -352,7 +352,7 @@ class Twin:
         """The state now; its nail events are those since the previous snapshot."""
         truth = self._truth
         odometry = self._odometry
-        command = self._command
+        follower = self._follower
         mode = self._mode
         tracking = self._tracking
         return Snapshot(
@@ -376,16 +376,16 @@ class Twin:
             left=self._left.state(),
             right=self._right.state(),
             filter=self._filter.diagnostics(),
-            v_cmd_m_s=command.v_m_s if command else 0.0,
-            omega_cmd_rad_s=command.omega_rad_s if command else 0.0,
-            progress_m=command.progress_m if command else 0.0,
+            v_cmd_m_s=follower.v_m_s,
+            omega_cmd_rad_s=follower.omega_rad_s,
+            progress_m=follower.progress_m,
             cross_track_m=tracking.cross_track_m,
             ref_x_m=tracking.ref_x,
             ref_y_m=tracking.ref_y,
-            finished=command.finished if command else False,
+            finished=follower.finished,
             metrics=tracking.metrics.snapshot(truth.distance_m),
             nail_events=self._nails.take_events(),
             line=self._nails.line_status(),
             line_events=self._nails.take_line_events(),
-            stalled=command.stalled if command else False,
+            stalled=follower.stalled,
         )

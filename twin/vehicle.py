@@ -173,8 +173,8 @@ class VehicleTruth:
         self._s[kernels.TRUTH_YAW] = value
 
     @property
-    def pose(self) -> tuple[float, float, float]:
-        """(x, y, yaw) at once."""
+    def xy_yaw(self) -> tuple[float, float, float]:
+        """(x, y, yaw) in one read."""
         x, y, yaw = self._s[: kernels.TRUTH_YAW + 1].tolist()
         return x, y, yaw
 
