@@ -156,31 +156,24 @@ class DriveTrain:
     left wheel, the right wheel, then the vehicle moved by their turns (each wheel's slip the
     next draw of its own stream)."""
 
-    __slots__ = ("_truth", "_wheels", "left", "right", "truth")
+    __slots__ = ("_arrays", "_slip", "left", "right", "truth")
 
     def __init__(self, left: WheelDrive, right: WheelDrive, truth: VehicleTruth) -> None:
         self.left = left
         self.right = right
         self.truth = truth
-        self._wheels = (*left._arrays(), *right._arrays())
-        self._truth = truth._arrays()
+        self._arrays = (*left._arrays(), *right._arrays(), *truth._arrays())
+        self._slip = truth.slip_streams
 
     def run(self, steps: int) -> None:
         """Advance ``steps`` base steps."""
-        slip_left, slip_right = self.truth.slip_streams
+        slip_left, slip_right = self._slip
+        arrays = self._arrays
         while steps > 0:
             left, left_index = slip_left.take_block()
             right, right_index = slip_right.take_block()
             count = min(steps, left.size - left_index, right.size - right_index)
-            kernels.drive_steps(
-                count,
-                *self._wheels,
-                *self._truth,
-                left,
-                left_index,
-                right,
-                right_index,
-            )
+            kernels.drive_steps(count, *arrays, left, left_index, right, right_index)
             slip_left.skip(count)
             slip_right.skip(count)
             steps -= count

@@ -539,14 +539,16 @@ class NailNavigation:
         reading = self._bar.read_near(near, noise.next(), noise.next())
         self._stamp += 1
         stamp = self._stamp
-        self._samples[stamp] = _BarSample(
-            estimate.x, estimate.y, estimate.yaw, odometer_m, nearest_lateral, reading
-        )
+        in_pass = detector.in_pass
         finished = detector.update(reading, float(stamp))
+        # A reading is kept while a pass lasts: the one that starts it, those within it and
+        # the one that ends it (outside a pass nothing is kept).
+        if in_pass or detector.in_pass:
+            self._samples[stamp] = _BarSample(
+                estimate.x, estimate.y, estimate.yaw, odometer_m, nearest_lateral, reading
+            )
         if finished is not None:
             self._on_pass(finished, t, estimate)
-        elif not detector.in_pass:
-            self._samples.clear()
 
     def watch(self, t: float, estimate: NavigationEstimate, enabled: bool) -> None:
         """At the guidance rate: the covariance brought up to date, the misses (while the
