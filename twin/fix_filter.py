@@ -48,6 +48,8 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from twin import kernels
+
 FloatArray = npt.NDArray[np.float64]
 
 #: Indices of the error state.
@@ -82,9 +84,6 @@ class FixFilter:
 
     __slots__ = (
         "P",
-        "_F",
-        "_FT",
-        "_Q",
         "_d_along",
         "_dt",
         "_dturn",
@@ -112,11 +111,7 @@ class FixFilter:
         q_bias_rad2_per_s3: float,
     ) -> None:
         self.P: FloatArray = np.diag(np.square(np.asarray(sigmas, dtype=float)))
-        # F and Q of a flush, and H of a reading across the heading, kept: only the entries
-        # that change are set each time.
-        self._F: FloatArray = np.eye(STATES)
-        self._FT: FloatArray = self._F.T
-        self._Q: FloatArray = np.zeros((STATES, STATES))
+        # H of a reading across the heading, kept: only the entries that change are set.
         self._h: FloatArray = np.zeros(STATES)
         self._q_along = q_along_m2_per_m
         self._q_across = q_across_m2_per_m
@@ -166,19 +161,18 @@ class FixFilter:
         """Apply the steps accumulated since the last flush: P = F·P·Fᵀ + Q."""
         if self._dt == 0.0 and self._u == 0.0 and self._w == 0.0:
             return
-        F = self._F
-        F[EX, HEADING] = self._u
-        F[EY, HEADING] = self._w
-        F[HEADING, BIAS] = -self._dt
-        F[HEADING, SCALE] = -self._dturn
-        Q = self._Q
-        Q[EX, EX] = self._q_xx
-        Q[EX, EY] = Q[EY, EX] = self._q_xy
-        Q[EY, EY] = self._q_yy
-        Q[HEADING, HEADING] = self._q_heading * self._dt
-        Q[BIAS, BIAS] = self._q_bias * self._dt
-        # Q's other entries are zeros, which change no entry of F·P·Fᵀ they are added to.
-        self.P = F @ self.P @ self._FT + Q
+        self.P = kernels.covariance_step(
+            self.P,
+            self._u,
+            self._w,
+            self._dt,
+            self._dturn,
+            self._q_xx,
+            self._q_xy,
+            self._q_yy,
+            self._q_heading * self._dt,
+            self._q_bias * self._dt,
+        )
         self._clear_steps()
 
     def across_variance(self, yaw_rad: float, lever_m: float) -> float:

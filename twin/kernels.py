@@ -24,7 +24,9 @@ from typing import Any, TypeVar, cast
 
 import numpy as np
 import numpy.typing as npt
-from numba import njit
+from llvmlite import ir  # type: ignore[import-untyped]
+from numba import njit, types
+from numba.extending import intrinsic
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -649,3 +651,78 @@ def path_nearest(
 ) -> tuple[float, float, int, float]:
     """Nearest point of the whole path (one lap of a closed one)."""
     return _search_range(x, y, 0.0, stations[stations.size - 1], 0.0, segments, stations)
+
+
+# ----------------------------------------------------------------------------- fix filter
+
+
+@intrinsic
+def _fma_intrinsic(typing_context: Any, a: Any, b: Any, c: Any) -> Any:
+    """a·b + c rounded once (IEEE fused multiply-add), for compiled callers."""
+    signature = types.float64(types.float64, types.float64, types.float64)
+
+    def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
+        double = ir.DoubleType()
+        fma = builder.module.declare_intrinsic(
+            "llvm.fma", [double], ir.FunctionType(double, [double, double, double])
+        )
+        return builder.call(fma, args)
+
+    return signature, codegen
+
+
+_fma = cast(Callable[[float, float, float], float], _fma_intrinsic)
+
+
+@_compiled
+def _product(A: FloatArray, B: FloatArray, transpose_b: bool) -> FloatArray:
+    """A·B (or A·Bᵀ), each entry summed over k in index order with fused multiply-adds from
+    zero: the order of OpenBLAS's kernel for small matrices, which numpy's ``@`` calls."""
+    n = A.shape[0]
+    m = B.shape[0] if transpose_b else B.shape[1]
+    inner = A.shape[1]
+    C = np.empty((n, m))
+    for i in range(n):
+        for j in range(m):
+            acc = 0.0
+            for k in range(inner):
+                acc = _fma(A[i, k], B[j, k] if transpose_b else B[k, j], acc)
+            C[i, j] = acc
+    return C
+
+
+@_compiled
+def covariance_step(
+    P: FloatArray,
+    u: float,
+    w: float,
+    dt: float,
+    dturn: float,
+    q_xx: float,
+    q_xy: float,
+    q_yy: float,
+    q_heading: float,
+    q_bias: float,
+) -> FloatArray:
+    """F·P·Fᵀ + Q of the fix filter's propagation (:meth:`twin.fix_filter.FixFilter.flush`):
+    F = I but for F[e_x, φ] = u, F[e_y, φ] = w, F[φ, β] = −dt and F[φ, s] = −Δψ_g; Q zero but
+    for its position block (q_xx, q_xy, q_yy) and the heading's and the bias's variances. The
+    products are summed as numpy's ``F @ P @ F.T`` sums them (:func:`_product`), and Q is
+    added to every entry, as ``+ Q`` does, so that the result is that expression's."""
+    F = np.eye(P.shape[0])
+    F[0, 2] = u
+    F[1, 2] = w
+    F[2, 3] = -dt
+    F[2, 4] = -dturn
+    Q = np.zeros(P.shape)
+    Q[0, 0] = q_xx
+    Q[0, 1] = q_xy
+    Q[1, 0] = q_xy
+    Q[1, 1] = q_yy
+    Q[2, 2] = q_heading
+    Q[3, 3] = q_bias
+    R = _product(_product(F, P, False), F, True)
+    for i in range(R.shape[0]):
+        for j in range(R.shape[1]):
+            R[i, j] = R[i, j] + Q[i, j]
+    return R
