@@ -28,7 +28,9 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from twin import kernels
+# Eq. 1 in the twin's frame, Δyaw = −Δθ of paper_heading_change bit for bit: its expression
+# lives with its compiled form, which moves the vehicle's truth at every base step.
+from twin.kernels import odometry_increments as odometry_increments
 
 FloatArray = NDArray[np.float64]
 
@@ -67,20 +69,6 @@ def wrap_angles(angles_rad: ArrayLike) -> FloatArray:
 def paper_heading_change(left_travel_m: float, right_travel_m: float, track_m: float) -> float:
     """Eq. 1: Δθ = (L1 − L2)/D, clockwise-positive, with L1 the left wheel's travel."""
     return (left_travel_m - right_travel_m) / track_m
-
-
-def odometry_increments(
-    left_travel_m: float, right_travel_m: float, track_m: float
-) -> tuple[float, float]:
-    """Eq. 1 in the twin's frame: the midpoint's travel d = (L1 + L2)/2 and Δyaw = (L2 − L1)/D.
-
-    Δyaw is −Δθ of :func:`paper_heading_change`, bit for bit. (Compiled, for the vehicle's true
-    motion at every base step: :func:`twin.kernels.odometry_increments`.)
-    """
-    ds, dyaw = kernels.odometry_increments(
-        float(left_travel_m), float(right_travel_m), float(track_m)
-    )
-    return float(ds), float(dyaw)
 
 
 def paper_dead_reckoning_step(

@@ -426,13 +426,19 @@ def wheel_step(s: FloatArray, p: FloatArray, n: IntArray, tables: FloatArray) ->
 # ------------------------------------------------------------------------------- vehicle
 
 
-@_compiled
 def odometry_increments(
     left_travel_m: float, right_travel_m: float, track_m: float
 ) -> tuple[float, float]:
     """Eq. 1 in the twin's frame (:mod:`twin.frames`): the midpoint's travel d = (L1 + L2)/2
-    and Δyaw = (L2 − L1)/D."""
+    and Δyaw = (L2 − L1)/D (−Δθ of :func:`twin.frames.paper_heading_change`, bit for bit).
+
+    Plain Python for Python callers (a compiled call would cost more than the arithmetic);
+    compiled callers take :func:`_odometry_increments`, the same source compiled.
+    """
     return 0.5 * (left_travel_m + right_travel_m), (right_travel_m - left_travel_m) / track_m
+
+
+_odometry_increments = _compiled(odometry_increments)
 
 
 @_compiled
@@ -454,7 +460,7 @@ def truth_move(
     s[TRUTH_DRAW_RIGHT] = draw_right
     roll_left += math.sqrt(sigma2 * abs(roll_left)) * draw_left
     roll_right += math.sqrt(sigma2 * abs(roll_right)) * draw_right
-    ds, dyaw = odometry_increments(roll_left, roll_right, p[TRUTH_TRACK])
+    ds, dyaw = _odometry_increments(roll_left, roll_right, p[TRUTH_TRACK])
     yaw = s[TRUTH_YAW]
     mid = yaw + 0.5 * dyaw
     s[TRUTH_X] += ds * math.cos(mid)
