@@ -133,12 +133,15 @@ class HeadingFilter:
         kf.P = np.diag([config.p0_heading_rad2, config.p0_drift_rad2])
         kf.Q = np.diag([config.q_heading_rad2, config.q_drift_rad2])
         kf.R = np.array([[config.r_gyro_angle_rad2]])
+        # S = H·P·Hᵀ + R is 1×1: its inverse is its reciprocal, as LAPACK's solve gives it
+        # (bit for bit), without a general inverse at every step.
+        kf.inv = _reciprocal
         self.kf = kf
+        self._H = kf.H
         self._u = np.zeros((2, 1))
-        self._z = np.zeros((1, 1))
         self._heading_r = np.array([[config.r_nail_heading_rad2]])
-        self.last_innovation_rad = 0.0
-        self.last_innovation_var_rad2 = float(config.r_gyro_angle_rad2)
+        # Before the first update the innovation is 0 and its variance R.
+        kf.S = kf.R.copy()
 
     def predict(self, odometry_yaw_rate_rad_s: float, drift_rate_rad_s: float = 0.0) -> None:
         """Eqs. 2 and 6 with U = [(R/D)(ω_R − ω_L), β̇]ᵀ.
@@ -153,10 +156,18 @@ class HeadingFilter:
 
     def update_gyro(self, gyro_angle_rad: float) -> None:
         """Eqs. 7–9 with Z = the inertial unit's angle."""
-        self._z[0, 0] = gyro_angle_rad
-        self.kf.update(self._z)
-        self.last_innovation_rad = float(self.kf.y[0, 0])
-        self.last_innovation_var_rad2 = float(self.kf.S[0, 0])
+        # Z is one number (dim_z = 1): given H, filterpy takes it as is, with no reshaping.
+        self.kf.update(gyro_angle_rad, H=self._H)
+
+    @property
+    def last_innovation_rad(self) -> float:
+        """The innovation of the last update, Z − H·X⁻, rad."""
+        return float(self.kf.y[0, 0])
+
+    @property
+    def last_innovation_var_rad2(self) -> float:
+        """Its variance S = H·P⁻·Hᵀ + R, rad²."""
+        return float(self.kf.S[0, 0])
 
     def reset_heading(self, heading_rad: float) -> None:
         """Set the heading to a fix, and move the difference into the drift state.
@@ -210,6 +221,11 @@ class HeadingFilter:
             p_cross_rad2=p01,
             p_drift_rad2=p11,
         )
+
+
+def _reciprocal(S: np.ndarray) -> np.ndarray:
+    """The inverse of a 1×1 matrix."""
+    return 1.0 / S
 
 
 @dataclass(frozen=True, slots=True)

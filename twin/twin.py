@@ -39,9 +39,9 @@ source, and no source draws a different number of samples in one mode than in an
 import math
 
 from twin.config import ModeConfig, TwinConfig
-from twin.drive import WheelDrive
+from twin.drive import DriveTrain, WheelDrive
 from twin.frames import wrap_angle
-from twin.guidance import GuidanceCommand, PathFollower
+from twin.guidance import PathFollower
 from twin.heading_filter import HeadingFilter
 from twin.magnets import SensorBar, calibrate
 from twin.metrics import PathTracking
@@ -99,6 +99,7 @@ class Twin:
         load = vehicle.wheel_load_inertia_kgm2
         self._left = WheelDrive(cfg.motor, load, cfg.encoder, cfg.speed_control, self._dt)
         self._right = WheelDrive(cfg.motor, load, cfg.encoder, cfg.speed_control, self._dt)
+        self._drive = DriveTrain(self._left, self._right, self._truth)
 
         white, walk = NormalStream(gens["gyro_white"]), NormalStream(gens["gyro_bias"])
         self._gyro = Gyro(cfg.gyro, 1.0 / self._nav_dt, white, walk, gens["gyro_constants"])
@@ -115,10 +116,6 @@ class Twin:
             gens["floor_height"],
         )
         bar = SensorBar(cfg.magnets, gens["magnet_offsets"], NormalStream(gens["bar_drive_noise"]))
-        # The bar is told the nail in reach only when nails differ from the configured one.
-        self._bar = bar if self.nail_map.varies else None
-        self._bar_offset = cfg.magnets.bar_forward_offset_m
-        self._bar_reach = cfg.magnets.active_window_m
         read_noise = NormalStream(gens["magnet_read"])
         self.calibration = calibrate(bar, cfg.magnets, gens["magnet_calibration"])
         self._nails = NailNavigation(
@@ -137,7 +134,6 @@ class Twin:
         self._sweeps = 0
 
         self._follower = PathFollower(cfg.guidance, self.path, vehicle.track_width_m)
-        self._command: GuidanceCommand | None = None
         self._tracking = PathTracking(self.path, x0, y0)
         self._mode = cfg.mode
         self._route(cfg.mode)
@@ -191,7 +187,7 @@ class Twin:
     @property
     def finished(self) -> bool:
         """The vehicle has reached the end of an open path."""
-        return self._command is not None and self._command.finished
+        return self._follower.finished
 
     def _route(self, mode: ModeConfig) -> None:
         """Route the wheel loops and the heading in use by the mode."""
@@ -203,28 +199,34 @@ class Twin:
 
     def step(self) -> Snapshot:
         """Advance one base dt; the snapshot after it."""
-        self._base_step()
+        self._run(1)
         return self.snapshot()
 
     def advance(self, steps: int) -> Snapshot:
         """Advance ``steps`` base steps; the snapshot after the last (events of all of them)."""
-        for _ in range(steps):
-            self._base_step()
+        self._run(steps)
         return self.snapshot()
 
     def run_for(self, seconds: float) -> Snapshot:
         """Advance by a simulated duration (rounded to whole base steps)."""
         return self.advance(round(seconds / self._dt))
 
-    def _base_step(self) -> None:
-        """One base step: the drive (1), then navigation (2–4) and guidance (5) when due."""
-        self._k += 1
+    def _run(self, steps: int) -> None:
+        """Base steps: the drive (1) every step, then navigation (2–4) and guidance (5) when
+        due; the drive's steps up to the next navigation step are taken in one call."""
         k = self._k
-        self._truth.move(self._left.step(), self._right.step())
-        if k % self._nav_every == 0:
-            self._navigate()
-            if k % self._guide_every == 0:
-                self._guide()
+        end = k + steps
+        nav_every = self._nav_every
+        drive = self._drive
+        while k < end:
+            count = min(nav_every - k % nav_every, end - k)
+            drive.run(count)
+            k += count
+            self._k = k
+            if k % nav_every == 0:
+                self._navigate()
+                if k % self._guide_every == 0:
+                    self._guide()
 
     def _navigate(self) -> None:
         """Gyro and odometry (2), heading filter and estimate (3), covariance and nail
@@ -232,8 +234,9 @@ class Twin:
         t = self._k * self._dt
         truth = self._truth
         gyro = self._gyro
-        gyro.sample((truth.yaw - self._yaw_at_nav) / self._nav_dt, t)
-        self._yaw_at_nav = truth.yaw
+        yaw = truth.yaw
+        gyro.sample((yaw - self._yaw_at_nav) / self._nav_dt, t)
+        self._yaw_at_nav = yaw
         odometry = self._odometry
         ds, dyaw = odometry.update(self._left.encoder.count, self._right.encoder.count)
         nails = self._nails
@@ -248,17 +251,6 @@ class Twin:
         self._gyro_angle_at_nav = angle
         nails.step(ds, self._nav_dt, gyro_turn, yaw_before)
         if self._mode.nail_correction:
-            bar = self._bar
-            if bar is not None:
-                # The strength and the floor's height of the nail under the true bar.
-                a = self._bar_offset
-                bar.over_nail(
-                    *self.nail_map.nail_under(
-                        truth.x + a * math.cos(truth.yaw),
-                        truth.y + a * math.sin(truth.yaw),
-                        self._bar_reach,
-                    )
-                )
             nav_dt = self._nav_dt
             nails.turn_step(estimate, ds, dyaw, gyro_turn, drift_rate * nav_dt, nav_dt)
             nails.update(t, truth, estimate, odometry.odometer_m)
@@ -269,22 +261,22 @@ class Twin:
         estimate = self._estimate
         self._nails.watch(self.time_s, estimate, self._mode.nail_correction)
         self._respond_to_line()
-        command = self._follower.command(estimate.x, estimate.y, estimate.yaw, self._guide_dt)
-        self._command = command
-        self._left.setpoint_rad_s = command.left_wheel_m_s / self._r_nominal
-        self._right.setpoint_rad_s = command.right_wheel_m_s / self._r_nominal
+        follower = self._follower
+        left, right = follower.steer(estimate.x, estimate.y, estimate.yaw, self._guide_dt)
+        self._left.setpoint_rad_s = left / self._r_nominal
+        self._right.setpoint_rad_s = right / self._r_nominal
         if self._k == 0:
             return
-        truth = self._truth
-        if not (math.isfinite(truth.x) and math.isfinite(truth.y) and math.isfinite(estimate.x)):
+        x, y, yaw = self._truth.xy_yaw
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(estimate.x)):
             raise TwinDivergedError(f"non-finite pose at t = {self.time_s:.3f} s")
-        if not command.finished:
+        if not follower.finished:
             self._tracking.sample(
-                truth.x,
-                truth.y,
-                estimate.yaw - truth.yaw,
-                estimate.inertial_yaw_rad - truth.yaw,
-                command.progress_m,
+                x,
+                y,
+                estimate.yaw - yaw,
+                estimate.inertial_yaw_rad - yaw,
+                follower.progress_m,
             )
 
     def _respond_to_line(self) -> None:
@@ -360,7 +352,7 @@ class Twin:
         """The state now; its nail events are those since the previous snapshot."""
         truth = self._truth
         odometry = self._odometry
-        command = self._command
+        follower = self._follower
         mode = self._mode
         tracking = self._tracking
         return Snapshot(
@@ -384,16 +376,16 @@ class Twin:
             left=self._left.state(),
             right=self._right.state(),
             filter=self._filter.diagnostics(),
-            v_cmd_m_s=command.v_m_s if command else 0.0,
-            omega_cmd_rad_s=command.omega_rad_s if command else 0.0,
-            progress_m=command.progress_m if command else 0.0,
+            v_cmd_m_s=follower.v_m_s,
+            omega_cmd_rad_s=follower.omega_rad_s,
+            progress_m=follower.progress_m,
             cross_track_m=tracking.cross_track_m,
             ref_x_m=tracking.ref_x,
             ref_y_m=tracking.ref_y,
-            finished=command.finished if command else False,
+            finished=follower.finished,
             metrics=tracking.metrics.snapshot(truth.distance_m),
             nail_events=self._nails.take_events(),
             line=self._nails.line_status(),
             line_events=self._nails.take_line_events(),
-            stalled=command.stalled if command else False,
+            stalled=follower.stalled,
         )
