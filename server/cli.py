@@ -1,8 +1,10 @@
-"""The ``agv-twin`` command: ``serve`` the real-time service, run an ``experiment``.
+"""The ``agv-twin`` command: ``serve`` the real-time service, run an ``experiment``,
+``calibrate`` the twin to a real vehicle.
 
     agv-twin serve [--host H] [--port P] [--viser-port P] [--no-scene] [--seed N] [--config FILE]
                    [--speed X] [--tick-rate HZ] [--stream-rate HZ] [--paused] [--log-level L]
     agv-twin experiment ...      (everything after it goes to experiments)
+    agv-twin calibrate ...       (everything after it goes to calibration)
     agv-twin --version
 
 Flags win over the environment (``AGV_TWIN_*``), which wins over the defaults.
@@ -27,7 +29,7 @@ def _parser() -> argparse.ArgumentParser:
         prog="agv-twin", description="A digital twin of an AGV with an improved INS."
     )
     parser.add_argument("--version", action="version", version=f"agv-twin {VERSION}")
-    sub = parser.add_subparsers(dest="command", metavar="{serve,experiment}")
+    sub = parser.add_subparsers(dest="command", metavar="{serve,experiment,calibrate}")
     serve = sub.add_parser(
         "serve",
         help="run the real-time service (REST, WebSocket telemetry)",
@@ -63,6 +65,11 @@ def _parser() -> argparse.ArgumentParser:
     sub.add_parser(
         "experiment",
         help="run an experiment (the experiments extra; arguments go to it)",
+        add_help=False,
+    )
+    sub.add_parser(
+        "calibrate",
+        help="fit the twin's unknowns to a real vehicle's figures (arguments go to it)",
         add_help=False,
     )
     return parser
@@ -145,11 +152,25 @@ def _experiment(argv: list[str]) -> int:
     return result if isinstance(result, int) else 0
 
 
+def _calibrate(argv: list[str]) -> int:
+    try:
+        calibration = importlib.import_module("calibration")
+    except ImportError as exc:
+        missing = isinstance(exc, ModuleNotFoundError) and exc.name == "calibration"
+        reason = "it is not part of this installation" if missing else str(exc)
+        print(f"agv-twin calibrate: cannot import calibration: {reason}", file=sys.stderr)
+        return 2
+    result = calibration.main(argv)
+    return result if isinstance(result, int) else 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     # Everything after `experiment` belongs to the experiments' own parser, --help included.
     if argv and argv[0] == "experiment":
         return _experiment(argv[1:])
+    if argv and argv[0] == "calibrate":
+        return _calibrate(argv[1:])
     parser = _parser()
     args = parser.parse_args(argv)
     if args.command == "serve":

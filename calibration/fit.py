@@ -1,0 +1,632 @@
+"""The fit: screening, optimisation, uncertainty, identifiability, validation.
+
+With m(u) the twin's prediction (mean over the common seeds) at the scaled parameters
+u ∈ [0, 1]^p (:mod:`calibration.parameters`) and y the target's numbers:
+
+1. **Weights.** Each observation's standard error σ_i, from the start point u₀:
+   σ_i² = s_i²/n_i + c_ii/N, where s_i is the target's spread of one run where it gives one,
+   else the twin's own seed-to-seed spread (a measured run is taken to vary as the twin's runs
+   do), n_i the runs the measured number is the mean of, c_ii the twin's seed-to-seed variance
+   and N the seeds (the prediction's own error). σ_i is at least :data:`SIGMA_FLOOR_FRACTION`
+   of |y_i| and :data:`SIGMA_FLOOR` (cm, or m for a trajectory), so that a figure that does not
+   vary over seeds cannot weigh without bound.
+2. **Screening** (identifiability, first kind). Each parameter alone is set to its lower and
+   its upper bound, the others at u₀ (2p evaluations, run together). Its effect is the largest
+   change of a predicted number in units of σ_i. A parameter whose effect is below
+   ``min_effect`` does not change the objective within its bounds: it is reported as such,
+   left at its start value (the base configuration's) and not fitted, rather than given
+   whatever value the optimiser stopped at.
+3. **Optimisation** of the objective over the identified parameters:
+   a table's χ²(u) = Σ_i ((m_i(u) − y_i)/σ_i)², a trajectory's mean squared position error
+   (1/T)·Σ_k |p̄(t_k) − p_k|² (reported as its root, the RMS position error). The optimiser is
+   scipy's COBYQA by default (a derivative-free trust-region method on quadratic models of the
+   objective, bounds kept exactly; Nelder–Mead and Powell on request); see docs/calibration.md
+   for why. The best point evaluated is the result, its values rounded to six significant
+   digits as the scenario file writes them.
+4. **Uncertainty from the objective's curvature**, as a sandwich (Gauss–Newton) estimate: J the
+   Jacobian of m at the result by forward differences of step :data:`JACOBIAN_STEP` (towards the
+   interior, one batch of q evaluations), W the weights (1/σ_i², or 1/T for a trajectory),
+   G = (JᵀWJ)⁻¹JᵀW and Cov(u) = G·Σ·Gᵀ with Σ = Σ_meas + C/N: C the twin's seed-to-seed
+   covariance at the result (N seeds: the common seeds' own error) and Σ_meas the measurement's,
+   s_i²/n_i where the target gives a spread, else C/n (the rows of one vehicle, as correlated as
+   one seed's are; a trajectory: one run's). A parameter's σ in its own unit is σ_u·|dθ/du|.
+   The correlation matrix is Cov(u)'s.
+5. **Identifiability, second kind**: two parameters with |correlation| above
+   ``max_correlation`` trade off (the target fixes a combination of them, not each); a
+   parameter whose σ_u is above :data:`POORLY_DETERMINED_SIGMA_U` is hardly determined. Both are
+   warned of, with the numbers.
+6. **Validation** on held-out targets: the prediction at the result, with its uncertainty
+   σ_pred² = (J_v·Cov(u)·J_vᵀ)_ii + c_ii/N from the same kind of Jacobian on the held-out
+   target, against the measured number and its own σ (as in 1), z = (m − y)/√(σ_pred² + σ_y²).
+
+Every evaluation is recorded (phase, values, objective) for the objective's history.
+"""
+
+import math
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+import tqdm
+from scipy import optimize
+
+from calibration.parameters import FitParameter, rounded
+from calibration.problem import Observations, Prediction, Problem
+from calibration.targets import TableTarget
+from experiments.runner import Runner
+
+FloatArray = npt.NDArray[np.float64]
+#: A point of the search: scaled (u ∈ [0, 1]^p) or in the fields' own units.
+Point = Sequence[float] | npt.NDArray[np.float64]
+
+METHODS = ("cobyqa", "nelder-mead", "powell")
+DEFAULT_METHOD = "cobyqa"
+DEFAULT_MAX_EVALUATIONS = 40
+#: A parameter must move some predicted number by this many σ across its bounds to be fitted.
+DEFAULT_MIN_EFFECT = 1.0
+#: |correlation| above which two parameters are said to trade off.
+DEFAULT_MAX_CORRELATION = 0.9
+#: Forward-difference step of the Jacobian, in scaled units (of each parameter's range).
+JACOBIAN_STEP = 0.05
+#: The optimiser's first and last step sizes, scaled units.
+INITIAL_STEP = 0.2
+FINAL_STEP = 0.01
+#: σ_u above which a parameter is warned of as hardly determined (a quarter of its range).
+POORLY_DETERMINED_SIGMA_U = 0.25
+#: Smallest σ of an observation: this fraction of its measured value, and this absolute value
+#: (in the target's unit: cm for a table, m for a trajectory).
+SIGMA_FLOOR_FRACTION = 0.01
+SIGMA_FLOOR = {"cm": 0.01, "m": 0.001}
+
+
+@dataclass(frozen=True)
+class FitSettings:
+    method: str = DEFAULT_METHOD
+    max_evaluations: int = DEFAULT_MAX_EVALUATIONS
+    min_effect: float = DEFAULT_MIN_EFFECT
+    max_correlation: float = DEFAULT_MAX_CORRELATION
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "method": self.method,
+            "max_evaluations": self.max_evaluations,
+            "min_effect_sigma": self.min_effect,
+            "max_correlation": self.max_correlation,
+            "jacobian_step": JACOBIAN_STEP,
+            "initial_step": INITIAL_STEP,
+            "final_step": FINAL_STEP,
+        }
+
+
+@dataclass
+class ParameterResult:
+    parameter: FitParameter
+    effect_sigma: float
+    identified: bool
+    value: float
+    u: float
+    sigma: float | None = None
+    sigma_u: float | None = None
+    interval: tuple[float, float] | None = None
+    at_bound: bool = False
+
+    @property
+    def name(self) -> str:
+        return self.parameter.name
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            **self.parameter.as_dict(),
+            "identified": self.identified,
+            "effect_sigma": self.effect_sigma,
+            "value": self.value,
+            "sigma": self.sigma,
+            "sigma_scaled": self.sigma_u,
+            "interval_95": list(self.interval) if self.interval else None,
+            "at_bound": self.at_bound,
+        }
+
+
+@dataclass
+class Comparison:
+    """Measured against predicted, observation by observation (a fit's or a validation's)."""
+
+    observations: Observations
+    predicted: FloatArray
+    predicted_sd_seeds: FloatArray
+    sigma_measured: FloatArray
+    sigma_predicted: FloatArray
+    start: FloatArray | None = None
+
+    @property
+    def residual(self) -> FloatArray:
+        return self.predicted - self.observations.measured
+
+    @property
+    def z(self) -> FloatArray:
+        total = np.sqrt(self.sigma_measured**2 + self.sigma_predicted**2)
+        safe = np.where(total > 0.0, total, 1.0)
+        return np.asarray(np.where(total > 0.0, self.residual / safe, 0.0), dtype=float)
+
+    def rows(self) -> list[dict[str, Any]]:
+        obs = self.observations
+        rows = []
+        for i, label in enumerate(obs.labels):
+            row: dict[str, Any] = {
+                "label": label,
+                "unit": obs.unit,
+                "measured": float(obs.measured[i]),
+                "sigma_measured": float(self.sigma_measured[i]),
+                "predicted": float(self.predicted[i]),
+                "sigma_predicted": float(self.sigma_predicted[i]),
+                "sd_over_seeds": float(self.predicted_sd_seeds[i]),
+                "residual": float(self.residual[i]),
+                "z": float(self.z[i]),
+            }
+            if self.start is not None:
+                row["start"] = float(self.start[i])
+            rows.append(row)
+        return rows
+
+
+@dataclass
+class Validation:
+    source: str
+    comparison: Comparison
+    summary: dict[str, float]
+
+
+@dataclass
+class CalibrationResult:
+    problem: Problem
+    settings: FitSettings
+    parameters: list[ParameterResult]
+    sigma: FloatArray
+    objective_kind: str
+    start_objective: float
+    fitted_objective: float
+    comparison: Comparison
+    covariance_u: FloatArray | None
+    correlation: FloatArray | None
+    identified_names: list[str]
+    warnings: list[str]
+    history: list[dict[str, Any]]
+    optimiser: dict[str, Any]
+    validations: list[Validation] = field(default_factory=list)
+
+    def values(self) -> dict[str, float]:
+        return {p.name: p.value for p in self.parameters}
+
+
+def display_objective(problem: Problem, value: float) -> float:
+    """The objective as reported: χ² for a table, the RMS position error in cm for a log."""
+    if isinstance(problem.target, TableTarget):
+        return value
+    return 100.0 * math.sqrt(max(value, 0.0))
+
+
+def objective_kind(problem: Problem) -> str:
+    return "chi2" if isinstance(problem.target, TableTarget) else "rms_position_error_cm"
+
+
+def observation_sigma(obs: Observations, prediction: Prediction, seeds: int) -> FloatArray:
+    """σ_i of each observation (see the module's docstring, 1)."""
+    variance = prediction.sd**2
+    one_run = np.where(np.isnan(obs.given_sd), variance, obs.given_sd**2)
+    sigma = np.sqrt(one_run / obs.runs + variance / seeds)
+    floor = np.maximum(SIGMA_FLOOR_FRACTION * np.abs(obs.measured), SIGMA_FLOOR[obs.unit])
+    return np.asarray(np.maximum(sigma, floor), dtype=float)
+
+
+def measurement_covariance(obs: Observations, prediction: Prediction) -> FloatArray:
+    """Σ_meas: the target's spreads where it gives them, else the twin's seed covariance."""
+    covariance = prediction.covariance / obs.runs[:, None] ** 0.5 / obs.runs[None, :] ** 0.5
+    given = ~np.isnan(obs.given_sd)
+    covariance[given, :] = 0.0
+    covariance[:, given] = 0.0
+    index = np.flatnonzero(given)
+    covariance[index, index] = obs.given_sd[index] ** 2 / obs.runs[index]
+    return np.asarray(covariance, dtype=float)
+
+
+class Calibrator:
+    """Runs a calibration problem on a runner, recording every evaluation."""
+
+    def __init__(
+        self,
+        problem: Problem,
+        runner: Runner,
+        settings: FitSettings,
+        *,
+        progress: bool = True,
+        validations: Sequence[Problem] = (),
+    ) -> None:
+        self.problem = problem
+        self.runner = runner
+        self.settings = settings
+        self.validations = list(validations)
+        self.history: list[dict[str, Any]] = []
+        self.warnings: list[str] = []
+        self._weights: FloatArray | None = None
+        p = len(problem.parameters)
+        total = 1 + 2 * p + settings.max_evaluations + p + 1
+        total += sum(1 + p for _ in self.validations)
+        self._bar = tqdm.tqdm(
+            total=total,
+            desc="calibrate",
+            unit="evaluation",
+            file=sys.stderr,
+            disable=not progress,
+            dynamic_ncols=True,
+        )
+        self._best = math.inf
+
+    # --- evaluations ------------------------------------------------------------------------
+
+    def _values(self, u: Point) -> list[float]:
+        return [p.value(float(x)) for p, x in zip(self.problem.parameters, u, strict=True)]
+
+    def objective(self, prediction: Prediction, problem: Problem | None = None) -> float:
+        problem = problem or self.problem
+        residual = prediction.mean - problem.observations.measured
+        if isinstance(problem.target, TableTarget):
+            assert self._weights is not None
+            return float(np.sum(self._weights * residual**2))
+        return float(2.0 * np.mean(residual**2))
+
+    def evaluate(
+        self,
+        points: Sequence[Point],
+        phase: str,
+        problem: Problem | None = None,
+        *,
+        values: bool = False,
+    ) -> list[Prediction]:
+        """Predictions at scaled points (``values``: points in the fields' own units)."""
+        problem = problem or self.problem
+        physical = [list(map(float, pt)) if values else self._values(pt) for pt in points]
+        predictions = problem.evaluate(self.runner, physical)
+        for point, prediction in zip(physical, predictions, strict=True):
+            entry: dict[str, Any] = {
+                "evaluation": len(self.history) + 1,
+                "phase": phase,
+                "values": {p.name: v for p, v in zip(problem.parameters, point, strict=True)},
+                "incomplete_runs": prediction.incomplete,
+            }
+            entry["objective"] = None
+            weighed = self._weights is not None or not isinstance(problem.target, TableTarget)
+            if problem is self.problem and weighed:
+                entry["objective"] = display_objective(problem, self.objective(prediction))
+                if phase == "fit":
+                    self._best = min(self._best, entry["objective"])
+                    self._bar.set_postfix_str(f"best {self._best:.4g}")
+            self.history.append(entry)
+            self._bar.update()
+        return predictions
+
+    # --- the steps --------------------------------------------------------------------------
+
+    def run(self) -> CalibrationResult:
+        try:
+            return self._run()
+        finally:
+            self._bar.close()
+
+    def _run(self) -> CalibrationResult:
+        problem = self.problem
+        params = list(problem.parameters)
+        p = len(params)
+        n_seeds = len(problem.seeds)
+        obs = problem.observations
+        u0 = np.asarray([q.unit(q.start) for q in params], dtype=float)
+        points = [u0.copy()]
+        for j in range(p):
+            for end in (0.0, 1.0):
+                point = u0.copy()
+                point[j] = end
+                points.append(point)
+        start_prediction, *screen = self.evaluate(points[:1], "start") + self.evaluate(
+            points[1:], "screen"
+        )
+        sigma = observation_sigma(obs, start_prediction, n_seeds)
+        if isinstance(problem.target, TableTarget):
+            self._weights = 1.0 / sigma**2
+        for entry, prediction in zip(self.history, [start_prediction, *screen], strict=True):
+            entry["objective"] = display_objective(problem, self.objective(prediction))
+        start_objective = self.objective(start_prediction)
+
+        effects = []
+        for j in range(p):
+            change = max(
+                float(np.max(np.abs(screen[2 * j + k].mean - start_prediction.mean) / sigma))
+                for k in (0, 1)
+            )
+            effects.append(change)
+        identified = [j for j in range(p) if effects[j] >= self.settings.min_effect]
+        for j in range(p):
+            if j not in identified:
+                q = params[j]
+                self.warnings.append(
+                    f"{q.name} does not change the objective within its bounds "
+                    f"[{q.low:g}, {q.high:g}]: moved from one bound to the other it changes no "
+                    f"predicted number by more than {effects[j]:.2f} σ (at least "
+                    f"{self.settings.min_effect:g} σ is needed); it is left at its start value "
+                    f"{q.start:g} and not fitted"
+                )
+
+        u_best = u0.copy()
+        optimiser: dict[str, Any] = {"method": self.settings.method, "fitted": []}
+        if identified:
+            u_best, optimiser = self._optimise(u0, identified)
+        values = [rounded(v) for v in self._values(u_best)]
+        values = [min(max(v, q.low), q.high) for v, q in zip(values, params, strict=True)]
+        u_hat = np.asarray([q.unit(v) for q, v in zip(params, values, strict=True)])
+        steps = {
+            j: (JACOBIAN_STEP if u_hat[j] + JACOBIAN_STEP <= 1.0 else -JACOBIAN_STEP)
+            for j in identified
+        }
+        jac_points = [u_hat.copy()]
+        for j in identified:
+            point = u_hat.copy()
+            point[j] += steps[j]
+            jac_points.append(point)
+        fitted_prediction, *shifted = self.evaluate(jac_points, "jacobian")
+        self.history[-len(jac_points)]["phase"] = "fitted"
+        fitted_objective = self.objective(fitted_prediction)
+
+        jacobian = np.zeros((obs.measured.size, len(identified)))
+        for column, (j, prediction) in enumerate(zip(identified, shifted, strict=True)):
+            jacobian[:, column] = (prediction.mean - fitted_prediction.mean) / steps[j]
+        covariance_u, correlation = self._uncertainty(jacobian, fitted_prediction)
+        if identified and n_seeds < len(identified) + 2:
+            self.warnings.append(
+                f"{n_seeds} seeds for {len(identified)} fitted parameters: the seed-to-seed "
+                "covariance behind the uncertainties has rank at most "
+                f"{n_seeds - 1}, so σ is a rough estimate and the correlations are not to be "
+                f"trusted (use at least {len(identified) + 2} seeds, 10 or more for σ)"
+            )
+
+        results = []
+        for j, q in enumerate(params):
+            fitted_parameter = ParameterResult(
+                parameter=q,
+                effect_sigma=effects[j],
+                identified=j in identified,
+                value=values[j] if j in identified else q.start,
+                u=float(u_hat[j]) if j in identified else float(u0[j]),
+            )
+            if j in identified and covariance_u is not None:
+                k = identified.index(j)
+                sigma_u = float(math.sqrt(max(covariance_u[k, k], 0.0)))
+                fitted_parameter.sigma_u = sigma_u
+                fitted_parameter.sigma = sigma_u * abs(q.slope(fitted_parameter.u))
+                fitted_parameter.interval = (
+                    q.value(fitted_parameter.u - 2 * sigma_u),
+                    q.value(fitted_parameter.u + 2 * sigma_u),
+                )
+                fitted_parameter.at_bound = (
+                    fitted_parameter.u <= 1e-9 or fitted_parameter.u >= 1 - 1e-9
+                )
+            results.append(fitted_parameter)
+        self._identifiability_warnings(results, identified, jacobian, correlation, sigma)
+
+        comparison = Comparison(
+            observations=obs,
+            predicted=fitted_prediction.mean,
+            predicted_sd_seeds=fitted_prediction.sd,
+            sigma_measured=np.sqrt(np.diag(measurement_covariance(obs, fitted_prediction))),
+            sigma_predicted=self._prediction_sigma(jacobian, covariance_u, fitted_prediction),
+            start=start_prediction.mean,
+        )
+        result = CalibrationResult(
+            problem=problem,
+            settings=self.settings,
+            parameters=results,
+            sigma=sigma,
+            objective_kind=objective_kind(problem),
+            start_objective=display_objective(problem, start_objective),
+            fitted_objective=display_objective(problem, fitted_objective),
+            comparison=comparison,
+            covariance_u=covariance_u,
+            correlation=correlation,
+            identified_names=[params[j].name for j in identified],
+            warnings=self.warnings,
+            history=self.history,
+            optimiser=optimiser,
+        )
+        for validation in self.validations:
+            result.validations.append(
+                self._validate(validation, values, identified, steps, covariance_u)
+            )
+        return result
+
+    def _optimise(self, u0: FloatArray, identified: list[int]) -> tuple[FloatArray, dict[str, Any]]:
+        """The best point the optimiser evaluated, over the identified parameters."""
+        settings = self.settings
+        best: dict[str, Any] = {"value": math.inf, "u": u0.copy()}
+        evaluations = 0
+
+        def full(v: Point) -> FloatArray:
+            u = u0.copy()
+            for k, j in enumerate(identified):
+                u[j] = min(max(float(v[k]), 0.0), 1.0)
+            return u
+
+        def objective(v: npt.NDArray[np.float64]) -> float:
+            nonlocal evaluations
+            u = full(v)
+            (prediction,) = self.evaluate([u], "fit")
+            evaluations += 1
+            value = self.objective(prediction)
+            if value < best["value"]:
+                best.update(value=value, u=u)
+            return value
+
+        v0 = u0[identified]
+        bounds = optimize.Bounds(np.zeros(len(identified)), np.ones(len(identified)))
+        method = settings.method
+        options: dict[str, Any]
+        if method == "cobyqa":
+            options = {
+                "initial_tr_radius": INITIAL_STEP,
+                "final_tr_radius": FINAL_STEP,
+                "maxfev": settings.max_evaluations,
+            }
+            answer = optimize.minimize(
+                objective, v0, method="COBYQA", bounds=bounds, options=options
+            )
+        elif method == "nelder-mead":
+            simplex = [v0]
+            for k in range(len(identified)):
+                vertex = v0.copy()
+                vertex[k] += INITIAL_STEP if vertex[k] + INITIAL_STEP <= 1.0 else -INITIAL_STEP
+                simplex.append(vertex)
+            options = {
+                "initial_simplex": np.asarray(simplex),
+                "xatol": FINAL_STEP,
+                "fatol": 1e-3,
+                "maxfev": settings.max_evaluations,
+            }
+            answer = optimize.minimize(
+                objective, v0, method="Nelder-Mead", bounds=bounds, options=options
+            )
+        else:
+            options = {"xtol": FINAL_STEP, "ftol": 1e-3, "maxfev": settings.max_evaluations}
+            answer = optimize.minimize(
+                objective, v0, method="Powell", bounds=bounds, options=options
+            )
+        info = {
+            "method": method,
+            "library": "scipy.optimize.minimize",
+            "fitted": [self.problem.parameters[j].name for j in identified],
+            "evaluations": evaluations,
+            "converged": bool(answer.success),
+            "message": str(answer.message),
+        }
+        if not answer.success:
+            self.warnings.append(
+                f"the optimiser stopped before converging ({answer.message}); the best point "
+                f"of its {evaluations} evaluations is taken: raise --max-evaluations to go on"
+            )
+        return np.asarray(best["u"], dtype=float), info
+
+    def _uncertainty(
+        self, jacobian: FloatArray, prediction: Prediction
+    ) -> tuple[FloatArray | None, FloatArray | None]:
+        """Cov(u) and the correlation matrix of the identified parameters (step 4)."""
+        problem = self.problem
+        obs = problem.observations
+        q = jacobian.shape[1]
+        if q == 0:
+            return None, None
+        if isinstance(problem.target, TableTarget):
+            assert self._weights is not None
+            weights = self._weights
+        else:
+            weights = np.full(obs.measured.size, 2.0 / obs.measured.size)
+        weighted = jacobian * weights[:, None]
+        curvature = jacobian.T @ weighted
+        gain = np.linalg.pinv(curvature) @ weighted.T
+        noise = measurement_covariance(obs, prediction) + prediction.covariance / len(problem.seeds)
+        covariance = gain @ noise @ gain.T
+        sd = np.sqrt(np.clip(np.diag(covariance), 0.0, None))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            correlation = covariance / np.outer(sd, sd)
+        correlation = np.where(np.isfinite(correlation), correlation, 0.0)
+        np.fill_diagonal(correlation, 1.0)
+        if np.linalg.matrix_rank(curvature) < q:
+            self.warnings.append(
+                "the predicted numbers do not determine every fitted parameter at the result "
+                "(the curvature of the objective is singular there): see the correlations"
+            )
+        return np.asarray(covariance, dtype=float), np.asarray(correlation, dtype=float)
+
+    def _prediction_sigma(
+        self, jacobian: FloatArray, covariance_u: FloatArray | None, prediction: Prediction
+    ) -> FloatArray:
+        variance = prediction.sd**2 / len(self.problem.seeds)
+        if covariance_u is not None and jacobian.shape[1]:
+            variance = variance + np.einsum("ij,jk,ik->i", jacobian, covariance_u, jacobian)
+        return np.asarray(np.sqrt(np.clip(variance, 0.0, None)), dtype=float)
+
+    def _identifiability_warnings(
+        self,
+        results: list[ParameterResult],
+        identified: list[int],
+        jacobian: FloatArray,
+        correlation: FloatArray | None,
+        sigma: FloatArray,
+    ) -> None:
+        names = [results[j].name for j in identified]
+        if correlation is not None:
+            for a in range(len(identified)):
+                for b in range(a + 1, len(identified)):
+                    rho = float(correlation[a, b])
+                    if abs(rho) > self.settings.max_correlation:
+                        self.warnings.append(
+                            f"{names[a]} and {names[b]} trade off (correlation {rho:+.2f}, above "
+                            f"±{self.settings.max_correlation:g}): the target fixes a combination "
+                            "of them, not each; their values are one point of a ridge, read "
+                            "them with their σ"
+                        )
+        for k, j in enumerate(identified):
+            result = results[j]
+            local = float(np.max(np.abs(jacobian[:, k]) / sigma)) if jacobian.size else 0.0
+            if result.sigma_u is not None and result.sigma_u > POORLY_DETERMINED_SIGMA_U:
+                self.warnings.append(
+                    f"{result.name} is hardly determined: σ = {result.sigma:.3g} is "
+                    f"{100 * result.sigma_u:.0f} % of its range"
+                )
+            elif local * JACOBIAN_STEP < 1e-6:
+                self.warnings.append(
+                    f"{result.name} has no effect near the result (its bounds' effect was "
+                    f"{result.effect_sigma:.2f} σ): its uncertainty is not known"
+                )
+
+    def _validate(
+        self,
+        problem: Problem,
+        values: Sequence[float],
+        identified: list[int],
+        steps: dict[int, float],
+        covariance_u: FloatArray | None,
+    ) -> Validation:
+        params = list(problem.parameters)
+        points = [list(values)]
+        for j in identified:
+            u = params[j].unit(values[j]) + steps[j]
+            shifted = list(values)
+            shifted[j] = params[j].value(u)
+            points.append(shifted)
+        source = str(problem.target.source)
+        fitted, *shifted_predictions = self.evaluate(
+            points, f"validate {source}", problem, values=True
+        )
+        jacobian = np.zeros((problem.observations.measured.size, len(identified)))
+        for column, (j, prediction) in enumerate(zip(identified, shifted_predictions, strict=True)):
+            du = params[j].unit(points[column + 1][j]) - params[j].unit(values[j])
+            jacobian[:, column] = (prediction.mean - fitted.mean) / (du if du else steps[j])
+        obs = problem.observations
+        variance = fitted.sd**2 / len(problem.seeds)
+        if covariance_u is not None and jacobian.shape[1]:
+            variance = variance + np.einsum("ij,jk,ik->i", jacobian, covariance_u, jacobian)
+        comparison = Comparison(
+            observations=obs,
+            predicted=fitted.mean,
+            predicted_sd_seeds=fitted.sd,
+            sigma_measured=np.sqrt(np.diag(measurement_covariance(obs, fitted))),
+            sigma_predicted=np.sqrt(np.clip(variance, 0.0, None)),
+        )
+        residual = comparison.residual
+        summary = {
+            "mean_abs_error": float(np.mean(np.abs(residual))),
+            "rms_error": float(np.sqrt(np.mean(residual**2))),
+            "mean_abs_relative_error": float(
+                np.mean(np.abs(residual) / np.maximum(np.abs(obs.measured), 1e-12))
+            ),
+            "within_2_sigma": float(np.mean(np.abs(comparison.z) <= 2.0)),
+        }
+        return Validation(source=source, comparison=comparison, summary=summary)
