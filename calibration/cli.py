@@ -3,7 +3,8 @@
     agv-twin calibrate --target FILE --fit NAME[=LO:HI[:log]] [--fit …] [--scenario FILE]
                        [--profile paper|extended] [--budget realistic|ideal] [--seeds N]
                        [--first-seed S] [--laps N] [--out DIR] [--validate FILE …]
-                       [--method cobyqa|nelder-mead|powell] [--max-evaluations N]
+                       [--method auto|cobyqa|least-squares|nelder-mead|powell]
+                       [--max-evaluations N]
                        [--min-effect X] [--max-correlation X]
                        [--executor processes|dask] [--scheduler ADDRESS] [--jobs J]
                        [--resume] [--no-progress]
@@ -25,6 +26,7 @@ from typing import Any
 from calibration.fit import (
     DEFAULT_MAX_CORRELATION,
     DEFAULT_MAX_EVALUATIONS,
+    DEFAULT_METHOD,
     DEFAULT_MIN_EFFECT,
     METHODS,
     CalibrationResult,
@@ -164,7 +166,13 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"where the scenario, JSON, report and figures go (default ./{DEFAULT_OUT}); every "
         "run is kept in DIR/runs",
     )
-    parser.add_argument("--method", choices=METHODS, default="cobyqa", help="the optimiser")
+    parser.add_argument(
+        "--method",
+        choices=METHODS,
+        default=DEFAULT_METHOD,
+        help="the optimiser (scipy.optimize): auto (default: cobyqa for a table, least-squares "
+        "for a trajectory), cobyqa, least-squares, nelder-mead or powell",
+    )
     parser.add_argument(
         "--max-evaluations",
         type=_positive_int,
@@ -232,7 +240,7 @@ def _command_line(args: argparse.Namespace) -> str:
     if args.laps != 1:
         parts.append(f"--laps {args.laps}")
     parts += [f"--validate {v}" for v in args.validate]
-    if args.method != "cobyqa":
+    if args.method != DEFAULT_METHOD:
         parts.append(f"--method {args.method}")
     if args.max_evaluations != DEFAULT_MAX_EVALUATIONS:
         parts.append(f"--max-evaluations {args.max_evaluations}")

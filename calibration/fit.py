@@ -18,11 +18,13 @@ u ∈ [0, 1]^p (:mod:`calibration.parameters`) and y the target's numbers:
    whatever value the optimiser stopped at.
 3. **Optimisation** of the objective over the identified parameters:
    a table's χ²(u) = Σ_i ((m_i(u) − y_i)/σ_i)², a trajectory's mean squared position error
-   (1/T)·Σ_k |p̄(t_k) − p_k|² (reported as its root, the RMS position error). The optimiser is
-   scipy's COBYQA by default (a derivative-free trust-region method on quadratic models of the
-   objective, bounds kept exactly; Nelder–Mead and Powell on request); see docs/calibration.md
-   for why. The best point evaluated is the result, its values rounded to six significant
-   digits as the scenario file writes them.
+   (1/T)·Σ_k |p̄(t_k) − p_k|² (reported as its root, the RMS position error). The optimiser
+   (scipy.optimize, :func:`chosen_method`): for a table COBYQA, a derivative-free trust-region
+   method on quadratic models of the objective that keeps the bounds exactly; for a trajectory
+   the trust-region-reflective least squares on the weighted residuals, its Jacobian by
+   forward differences of step :data:`JACOBIAN_STEP` evaluated as one batch; Nelder–Mead and
+   Powell on request. See docs/calibration.md for why. The best point evaluated is the result,
+   its values rounded to six significant digits as the scenario file writes them.
 4. **Uncertainty from the objective's curvature**, as a sandwich (Gauss–Newton) estimate: J the
    Jacobian of m at the result by forward differences of step :data:`JACOBIAN_STEP` (towards the
    interior, one batch of q evaluations), W the weights (1/σ_i², or 1/T for a trajectory),
@@ -30,7 +32,8 @@ u ∈ [0, 1]^p (:mod:`calibration.parameters`) and y the target's numbers:
    covariance at the result (N seeds: the common seeds' own error) and Σ_meas the measurement's,
    s_i²/n_i where the target gives a spread, else C/n (the rows of one vehicle, as correlated as
    one seed's are; a trajectory: one run's). A parameter's σ in its own unit is σ_u·|dθ/du|.
-   The correlation matrix is Cov(u)'s.
+   The correlation matrix is Cov(u)'s. σ_u also holds the optimiser's resolution, its last
+   step size taken as a uniform error (:func:`resolution_u`).
 5. **Identifiability, second kind**: two parameters with |correlation| above
    ``max_correlation`` trade off (the target fixes a combination of them, not each); a
    parameter whose σ_u is above :data:`POORLY_DETERMINED_SIGMA_U` is hardly determined. Both are
@@ -62,8 +65,9 @@ FloatArray = npt.NDArray[np.float64]
 #: A point of the search: scaled (u ∈ [0, 1]^p) or in the fields' own units.
 Point = Sequence[float] | npt.NDArray[np.float64]
 
-METHODS = ("cobyqa", "nelder-mead", "powell")
-DEFAULT_METHOD = "cobyqa"
+METHODS = ("auto", "cobyqa", "least-squares", "nelder-mead", "powell")
+#: ``auto``: COBYQA for a table, least squares for a trajectory (see :func:`chosen_method`).
+DEFAULT_METHOD = "auto"
 DEFAULT_MAX_EVALUATIONS = 40
 #: A parameter must move some predicted number by this many σ across its bounds to be fitted.
 DEFAULT_MIN_EFFECT = 1.0
@@ -74,6 +78,9 @@ JACOBIAN_STEP = 0.05
 #: The optimiser's first and last step sizes, scaled units.
 INITIAL_STEP = 0.2
 FINAL_STEP = 0.01
+#: The least squares' step tolerance (relative, scaled units): it converges fast enough near
+#: the optimum for its resolution to be negligible beside σ.
+LEAST_SQUARES_XTOL = 1e-3
 #: σ_u above which a parameter is warned of as hardly determined (a quarter of its range).
 POORLY_DETERMINED_SIGMA_U = 0.25
 #: Smallest σ of an observation: this fraction of its measured value, and this absolute value
@@ -201,6 +208,22 @@ class CalibrationResult:
         return {p.name: p.value for p in self.parameters}
 
 
+def chosen_method(method: str, problem: Problem) -> str:
+    """The optimiser ``auto`` stands for: COBYQA on a table's few numbers, the trust-region
+    least squares on a trajectory's hundreds of residuals (which a method that sees only their
+    sum of squares cannot use)."""
+    if method != "auto":
+        return method
+    return "cobyqa" if isinstance(problem.target, TableTarget) else "least-squares"
+
+
+def resolution_u(method: str) -> float:
+    """The optimiser's resolution in scaled units, as a standard deviation: its last step
+    taken as a uniform error (FINAL_STEP/√3; the least squares' is negligible)."""
+    step = LEAST_SQUARES_XTOL if method == "least-squares" else FINAL_STEP
+    return step / math.sqrt(3.0)
+
+
 def display_objective(problem: Problem, value: float) -> float:
     """The objective as reported: χ² for a table, the RMS position error in cm for a log."""
     if isinstance(problem.target, TableTarget):
@@ -251,6 +274,7 @@ class Calibrator:
         self.history: list[dict[str, Any]] = []
         self.warnings: list[str] = []
         self._weights: FloatArray | None = None
+        self._memo: dict[tuple[int, tuple[float, ...]], Prediction] = {}
         p = len(problem.parameters)
         total = 1 + 2 * p + settings.max_evaluations + p + 1
         total += sum(1 + p for _ in self.validations)
@@ -285,18 +309,23 @@ class Calibrator:
         *,
         values: bool = False,
     ) -> list[Prediction]:
-        """Predictions at scaled points (``values``: points in the fields' own units)."""
+        """Predictions at scaled points (``values``: points in the fields' own units). A point
+        evaluated before is answered from memory and not recorded again."""
         problem = problem or self.problem
         physical = [list(map(float, pt)) if values else self._values(pt) for pt in points]
-        predictions = problem.evaluate(self.runner, physical)
-        for point, prediction in zip(physical, predictions, strict=True):
+        keys = [(id(problem), tuple(point)) for point in physical]
+        new = [i for i, key in enumerate(keys) if key not in self._memo]
+        new = [i for n, i in enumerate(new) if keys[i] not in [keys[j] for j in new[:n]]]
+        predictions = problem.evaluate(self.runner, [physical[i] for i in new])
+        for i, prediction in zip(new, predictions, strict=True):
+            self._memo[keys[i]] = prediction
             entry: dict[str, Any] = {
                 "evaluation": len(self.history) + 1,
                 "phase": phase,
-                "values": {p.name: v for p, v in zip(problem.parameters, point, strict=True)},
+                "values": {p.name: v for p, v in zip(problem.parameters, physical[i], strict=True)},
                 "incomplete_runs": prediction.incomplete,
+                "objective": None,
             }
-            entry["objective"] = None
             weighed = self._weights is not None or not isinstance(problem.target, TableTarget)
             if problem is self.problem and weighed:
                 entry["objective"] = display_objective(problem, self.objective(prediction))
@@ -305,7 +334,7 @@ class Calibrator:
                     self._bar.set_postfix_str(f"best {self._best:.4g}")
             self.history.append(entry)
             self._bar.update()
-        return predictions
+        return [self._memo[key] for key in keys]
 
     # --- the steps --------------------------------------------------------------------------
 
@@ -358,7 +387,11 @@ class Calibrator:
                 )
 
         u_best = u0.copy()
-        optimiser: dict[str, Any] = {"method": self.settings.method, "fitted": []}
+        optimiser: dict[str, Any] = {
+            "method": chosen_method(self.settings.method, problem),
+            "fitted": [],
+            "evaluations": 0,
+        }
         if identified:
             u_best, optimiser = self._optimise(u0, identified)
         values = [rounded(v) for v in self._values(u_best)]
@@ -400,7 +433,9 @@ class Calibrator:
             )
             if j in identified and covariance_u is not None:
                 k = identified.index(j)
-                sigma_u = float(math.sqrt(max(covariance_u[k, k], 0.0)))
+                # The optimiser's resolution, its last step as a uniform error, beside the data's.
+                resolution = resolution_u(optimiser["method"])
+                sigma_u = float(math.sqrt(max(covariance_u[k, k], 0.0) + resolution**2))
                 fitted_parameter.sigma_u = sigma_u
                 fitted_parameter.sigma = sigma_u * abs(q.slope(fitted_parameter.u))
                 fitted_parameter.interval = (
@@ -447,7 +482,6 @@ class Calibrator:
         """The best point the optimiser evaluated, over the identified parameters."""
         settings = self.settings
         best: dict[str, Any] = {"value": math.inf, "u": u0.copy()}
-        evaluations = 0
 
         def full(v: Point) -> FloatArray:
             u = u0.copy()
@@ -456,20 +490,59 @@ class Calibrator:
             return u
 
         def objective(v: npt.NDArray[np.float64]) -> float:
-            nonlocal evaluations
             u = full(v)
             (prediction,) = self.evaluate([u], "fit")
-            evaluations += 1
             value = self.objective(prediction)
             if value < best["value"]:
                 best.update(value=value, u=u)
             return value
 
+        obs = self.problem.observations
+        if isinstance(self.problem.target, TableTarget):
+            assert self._weights is not None
+            root_weights = np.sqrt(self._weights)
+        else:
+            root_weights = np.full(obs.measured.size, math.sqrt(2.0 / obs.measured.size))
+
+        def residuals(v: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+            u = full(v)
+            (prediction,) = self.evaluate([u], "fit")
+            value = self.objective(prediction)
+            if value < best["value"]:
+                best.update(value=value, u=u)
+            return np.asarray(root_weights * (prediction.mean - obs.measured), dtype=float)
+
+        def jacobian(v: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+            u = full(v)
+            steps = [
+                JACOBIAN_STEP if u[j] + JACOBIAN_STEP <= 1.0 else -JACOBIAN_STEP for j in identified
+            ]
+            points = [u]
+            for j, step in zip(identified, steps, strict=True):
+                point = u.copy()
+                point[j] += step
+                points.append(point)
+            at, *shifted = self.evaluate(points, "fit")
+            columns = [(p.mean - at.mean) / step for p, step in zip(shifted, steps, strict=True)]
+            return np.asarray(root_weights[:, None] * np.stack(columns, axis=1), dtype=float)
+
         v0 = u0[identified]
         bounds = optimize.Bounds(np.zeros(len(identified)), np.ones(len(identified)))
-        method = settings.method
+        method = chosen_method(settings.method, self.problem)
+        first = len(self.history)
         options: dict[str, Any]
-        if method == "cobyqa":
+        if method == "least-squares":
+            answer = optimize.least_squares(
+                residuals,
+                v0,
+                jac=jacobian,
+                bounds=(np.zeros(len(identified)), np.ones(len(identified))),
+                method="trf",
+                xtol=LEAST_SQUARES_XTOL,
+                ftol=1e-4,
+                max_nfev=settings.max_evaluations,
+            )
+        elif method == "cobyqa":
             options = {
                 "initial_tr_radius": INITIAL_STEP,
                 "final_tr_radius": FINAL_STEP,
@@ -498,9 +571,11 @@ class Calibrator:
             answer = optimize.minimize(
                 objective, v0, method="Powell", bounds=bounds, options=options
             )
+        evaluations = len(self.history) - first
         info = {
             "method": method,
-            "library": "scipy.optimize.minimize",
+            "library": "scipy.optimize."
+            + ("least_squares" if method == "least-squares" else "minimize"),
             "fitted": [self.problem.parameters[j].name for j in identified],
             "evaluations": evaluations,
             "converged": bool(answer.success),

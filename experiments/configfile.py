@@ -36,6 +36,9 @@ def load_config(file: Path | None) -> tuple[TwinConfig, dict[str, Any]]:
     if file is None:
         return TwinConfig(), {}
     overrides = read_tree(file)
+    # A scenario file's name block (agv-twin calibrate writes one) describes it; it is not
+    # configuration.
+    overrides.pop("scenario", None)
     if "nail_map_csv" in overrides:
         raise ConfigFileError(
             f"config file {file}: nail_map_csv: the experiments lay nails along their own paths"

@@ -23,6 +23,7 @@ from starlette.routing import Match, Mount
 from starlette.types import Scope
 
 from server.auth import document_security, require_token
+from server.commands import file_scenario_info
 from server.deps import Runtime
 from server.errors import ApiError, ErrorBody, FieldError, from_pydantic, summarize
 from server.events import EventLog
@@ -141,6 +142,7 @@ def create_app(
     check_exposure(settings)
     # Read the configuration now, so that a bad file stops the start-up with its reason.
     config, seed = load_scenario_for(settings)
+    scenario = file_scenario_info(settings)
     if twin_config is not None:
         config = twin_config
     settings = settings.model_copy(update={"seed": seed})
@@ -149,7 +151,7 @@ def create_app(
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         hub = Hub(settings.client_telemetry_slots, settings.client_event_slots)
         events = EventLog(settings.event_log_size)
-        loop = SimLoop(settings, config, hub, events, twin_factory=twin_factory)
+        loop = SimLoop(settings, config, hub, events, twin_factory=twin_factory, scenario=scenario)
         recordings = RecordingManager(settings, loop)
         loop.add_tap(recordings.on_frame)
         await loop.start()

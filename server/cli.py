@@ -98,6 +98,7 @@ def settings_from_args(args: argparse.Namespace) -> Any:
 
 def _serve(args: argparse.Namespace) -> int:
     # The service's imports are heavy; `agv-twin experiment` and `--version` do without them.
+    from server.commands import file_scenario_info
     from server.serve import addresses, serve
     from server.settings import InsecureBindError, check_exposure, load_scenario_for
     from twin import ConfigFileError
@@ -106,6 +107,7 @@ def _serve(args: argparse.Namespace) -> int:
         settings = settings_from_args(args)
         check_exposure(settings)
         load_scenario_for(settings)
+        file_scenario_info(settings)
     except InsecureBindError as exc:
         print(f"agv-twin serve: {exc}", file=sys.stderr)
         return 2

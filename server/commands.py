@@ -15,15 +15,19 @@ from pydantic import BaseModel, ValidationError
 
 from server.errors import ApiError, FieldError, from_pydantic
 from server.schemas import (
+    DEFAULT_SCENARIO,
     GyroDriftRequest,
     ModeRequest,
     NoArgs,
     PathRequest,
     ResetRequest,
+    ScenarioInfo,
+    ScenarioMeta,
     ScenarioRequest,
     SpeedRequest,
     StepRequest,
 )
+from server.settings import ServerSettings, scenario_block_for
 from twin import (
     ConfigFileError,
     GyroDrift,
@@ -86,6 +90,9 @@ class SetSpeed:
 class LoadScenario:
     config: TwinConfig
     seed: int | None
+    scenario: ScenarioInfo = field(
+        default_factory=lambda: ScenarioInfo(name="unnamed", origin="api", fit=None)
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -119,15 +126,41 @@ Command = (
 
 def build_scenario(request: ScenarioRequest) -> LoadScenario:
     """A scenario document (the shape of a scenario file, CSV inline) as a command."""
+    tree = request.model_dump(exclude={"scenario"})
     try:
-        scenario = scenario_from_tree(request.model_dump(), source="", csv_inline=True)
+        scenario = scenario_from_tree(tree, source="", csv_inline=True)
     except ConfigFileError as exc:
         errors = []
         for line in str(exc).splitlines():
             where, _, reason = line.removeprefix(": ").partition(": ")
             errors.append(FieldError(field=where, reason=reason or where, type="invalid"))
         raise invalid(errors) from None
-    return LoadScenario(config=scenario.config, seed=scenario.seed)
+    meta = request.scenario
+    info = ScenarioInfo(
+        name=meta.name if meta is not None else "unnamed",
+        origin="api",
+        fit=meta.fit if meta is not None else None,
+    )
+    return LoadScenario(config=scenario.config, seed=scenario.seed, scenario=info)
+
+
+def file_scenario_info(settings: ServerSettings) -> ScenarioInfo:
+    """Which scenario the service starts with: the --config file's ``scenario`` block (its
+    name and fit), else the file's name; the defaults without a file. Raises
+    :class:`ConfigFileError` for a block that is not one."""
+    file = settings.config_file
+    if file is None:
+        return DEFAULT_SCENARIO
+    block = scenario_block_for(settings)
+    if block is None:
+        return ScenarioInfo(name=file.name, origin="file", fit=None)
+    try:
+        meta = ScenarioMeta.model_validate(block)
+    except ValidationError as exc:
+        first = exc.errors(include_url=False)[0]
+        where = ".".join(str(part) for part in ("scenario", *first["loc"]))
+        raise ConfigFileError(f"{file}: {where}: {first['msg']}") from None
+    return ScenarioInfo(name=meta.name, origin="file", fit=meta.fit)
 
 
 def invalid(errors: list[FieldError]) -> ApiError:

@@ -158,16 +158,39 @@ class ResetRequest(Request):
     seed: StrictInt | None = Field(None, ge=0, le=2**63 - 1, description="Seed of the new run.")
 
 
+class FitInfo(BaseModel):
+    """The calibration that made a scenario (``agv-twin calibrate``)."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    id: str = Field(max_length=64, description="The fit's id (calibration.json, report.md).")
+    source: str = Field(max_length=500, description="The target file the fit was made to.")
+    parameters: list[str] = Field(
+        default_factory=list, max_length=100, description="The fields it fitted, dotted."
+    )
+
+
+class ScenarioMeta(Request):
+    """A scenario file's ``scenario`` block: its name and, if a calibration wrote it, the fit."""
+
+    name: str = Field(min_length=1, max_length=200, description="What the scenario is.")
+    fit: FitInfo | None = Field(None, description="The calibration that made it, if one did.")
+
+
 class ScenarioRequest(BaseModel):
     """A scenario, as in a scenario file: configuration fields merged into the defaults (e.g.
-    ``{"gyro": {"turn_on_bias_sigma_dps": 0.02}}``), an optional seed, and an optional nail map
-    as CSV text (header ``x_m,y_m[,id]``). The run restarts with it."""
+    ``{"gyro": {"turn_on_bias_sigma_dps": 0.02}}``), an optional seed, an optional nail map
+    as CSV text (header ``x_m,y_m[,id]``) and an optional ``scenario`` block naming it (the
+    one ``agv-twin calibrate`` writes, with its fit). The run restarts with it."""
 
     model_config = ConfigDict(frozen=True, extra="allow", allow_inf_nan=False)
 
     seed: StrictInt | None = Field(None, ge=0, le=2**63 - 1, description="Seed of the new run.")
     nail_map_csv: str | None = Field(
         None, max_length=4_000_000, description="A nail map as CSV text: x_m,y_m[,id]."
+    )
+    scenario: ScenarioMeta | None = Field(
+        None, description="The scenario's name and, for a calibrated one, its fit."
     )
 
 
@@ -256,6 +279,22 @@ class FaultsInfo(Response):
     kinds: list[str] = Field(description="The fault kinds that can be injected.")
 
 
+class ScenarioInfo(Response):
+    """Which scenario the run uses: its name, where it came from and, if calibrated, the fit."""
+
+    name: str = Field(
+        description="The scenario block's name; else the file's name, 'defaults' or 'unnamed'."
+    )
+    origin: Literal["defaults", "file", "api"] = Field(
+        description="The built-in defaults, the --config file, or PUT /api/scenario."
+    )
+    fit: FitInfo | None = Field(description="The calibration that made the scenario, if one did.")
+
+
+#: The scenario of a service started without a --config file.
+DEFAULT_SCENARIO = ScenarioInfo(name="defaults", origin="defaults", fit=None)
+
+
 class SimStatus(Response):
     """Where the simulation stands."""
 
@@ -268,6 +307,9 @@ class SimStatus(Response):
     seed: int
     fault: str | None = Field(description="Why the loop is in the fault state.")
     lag_s: float = Field(description="Simulated seconds the twin is behind the wall clock.")
+    scenario: ScenarioInfo = Field(
+        DEFAULT_SCENARIO, description="The scenario the run uses (the last one loaded)."
+    )
 
 
 class PresetInfo(Response):

@@ -15,7 +15,8 @@ from typing import Annotated, Any, Literal
 from pydantic import Field, SecretStr, field_validator, model_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
-from twin import TwinConfig, load_scenario
+from twin import TwinConfig
+from twin.scenario import read_tree, scenario_from_tree
 
 #: Slowest and fastest speed factors the loop accepts (simulated seconds per wall second).
 MIN_SPEED = 0.1
@@ -314,9 +315,33 @@ def check_exposure(settings: ServerSettings) -> None:
         )
 
 
+#: A scenario file's block that names it (and the calibration that made it), not configuration:
+#: ``scenario: {name: ..., fit: {id: ..., source: ..., parameters: [...]}}``.
+SCENARIO_META_KEY = "scenario"
+
+
+def _scenario_tree(file: Path) -> tuple[dict[str, Any], Any]:
+    """A scenario file's mapping without its ``scenario`` block, and the block (or None)."""
+    tree = read_tree(file)
+    return {k: v for k, v in tree.items() if k != SCENARIO_META_KEY}, tree.get(SCENARIO_META_KEY)
+
+
 def load_scenario_for(settings: ServerSettings) -> tuple[TwinConfig, int]:
     """The twin configuration and the first seed: the scenario file's (if any), with the
     settings' seed winning over the file's."""
-    scenario = load_scenario(settings.config_file)
-    seed = settings.seed if settings.seed is not None else scenario.seed
-    return scenario.config, 0 if seed is None else seed
+    file = settings.config_file
+    if file is None:
+        config, file_seed = TwinConfig(), None
+    else:
+        tree, _ = _scenario_tree(file)
+        scenario = scenario_from_tree(tree, source=str(file), base_dir=file.parent)
+        config, file_seed = scenario.config, scenario.seed
+    seed = settings.seed if settings.seed is not None else file_seed
+    return config, 0 if seed is None else seed
+
+
+def scenario_block_for(settings: ServerSettings) -> Any:
+    """The scenario file's ``scenario`` block as written (None without a file or a block)."""
+    if settings.config_file is None:
+        return None
+    return _scenario_tree(settings.config_file)[1]

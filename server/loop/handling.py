@@ -49,6 +49,7 @@ from server.schemas import (
     FaultsInfo,
     ModeInfo,
     PathInfo,
+    ScenarioInfo,
     SimStatus,
 )
 from server.settings import ServerSettings
@@ -69,6 +70,7 @@ class CommandHandling:
     speed: float
     paused: bool
     fault: str | None
+    scenario: ScenarioInfo
     path_rev: int
     run: int
     _main: str
@@ -178,9 +180,16 @@ class CommandHandling:
             ) from None
         self._base_config = command.config
         self._install(twins, command.config, seed, path_changed=True)
+        self.scenario = command.scenario
         self._event(
             "scenario",
-            {"seed": seed, "preset": command.config.path.preset, "mode": command.config.mode.name},
+            {
+                "seed": seed,
+                "preset": command.config.path.preset,
+                "mode": command.config.mode.name,
+                "name": command.scenario.name,
+                "fit": None if command.scenario.fit is None else command.scenario.fit.id,
+            },
         )
         self._publish_all()
         return self.status()

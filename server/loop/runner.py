@@ -36,6 +36,7 @@ from server.loop.compare import COMPARE, DriftAt, paper_table3, reduction
 from server.loop.handling import FAULT_KINDS, CommandHandling
 from server.loop.publisher import FrameState, Observer, Publisher, Tap, mode_info
 from server.schemas import (
+    DEFAULT_SCENARIO,
     CompareInfo,
     EventKind,
     FaultsInfo,
@@ -46,6 +47,7 @@ from server.schemas import (
     ModeInfo,
     NavigationHealth,
     PathInfo,
+    ScenarioInfo,
     SimStatus,
 )
 from server.settings import ServerSettings
@@ -111,8 +113,11 @@ class SimLoop(CommandHandling):
         twin_factory: TwinFactory | None = None,
         names: Iterable[str] = ("main",),
         clock: Callable[[], float] = time.monotonic,
+        scenario: ScenarioInfo = DEFAULT_SCENARIO,
     ) -> None:
         self._settings = settings
+        #: Which scenario the run uses (the last one loaded), for GET /api/sim.
+        self.scenario = scenario
         self._base_config = config
         self.config = config
         self._events = events
@@ -580,6 +585,7 @@ class SimLoop(CommandHandling):
             seed=self.seed,
             fault=self.fault,
             lag_s=clock.lag_s,
+            scenario=self.scenario,
         )
 
     def mode_info(self) -> ModeInfo:
