@@ -1,7 +1,7 @@
 """A calibration's figures, drawn by matplotlib's Agg renderer (the object API, no pyplot).
 
 - ``objective_history.png``: the objective at every evaluation of the search, and the best so
-  far (χ² on a log scale for a table; the RMS position error, cm, for a trajectory);
+  far, on a log scale (χ² for a table; the RMS position error, cm, for a trajectory);
 - ``measured_vs_fitted.png``: each measured number (± σ) beside the twin's at the start and
   fitted (± σ); for a trajectory the position error along the log instead;
 - ``trajectory.png`` (a trajectory): the log, the fitted twin's mean path and the start's;
@@ -73,7 +73,7 @@ def objective_history(file: Path, result: CalibrationResult) -> str:
     if search:
         best = np.minimum.accumulate(values[search])
         ax.step([index[i] for i in search], best, where="post", color="tab:blue", lw=1.0)
-    if result.objective_kind == "chi2" and np.all(values > 0):
+    if np.all(values > 0):
         ax.set_yscale("log")
     ax.set_xlabel("evaluation")
     ax.set_ylabel("χ²" if result.objective_kind == "chi2" else "RMS position error, cm")

@@ -32,7 +32,8 @@ u ∈ [0, 1]^p (:mod:`calibration.parameters`) and y the target's numbers:
    covariance at the result (N seeds: the common seeds' own error) and Σ_meas the measurement's,
    s_i²/n_i where the target gives a spread, else C/n (the rows of one vehicle, as correlated as
    one seed's are; a trajectory: one run's). A parameter's σ in its own unit is σ_u·|dθ/du|.
-   The correlation matrix is Cov(u)'s. σ_u also holds the optimiser's resolution, its last
+   The 95 % interval is ±t₀.₉₇₅(N − 1)·σ_u mapped through the scale (:func:`interval_factor`:
+   σ rests on a covariance over N seeds). The correlation matrix is Cov(u)'s. σ_u also holds the optimiser's resolution, its last
    step size taken as a uniform error (:func:`resolution_u`).
 5. **Identifiability, second kind**: two parameters with |correlation| above
    ``max_correlation`` trade off (the target fixes a combination of them, not each); a
@@ -54,7 +55,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 import tqdm
-from scipy import optimize
+from scipy import optimize, stats
 
 from calibration.parameters import FitParameter, rounded
 from calibration.problem import Observations, Prediction, Problem
@@ -215,6 +216,12 @@ def chosen_method(method: str, problem: Problem) -> str:
     if method != "auto":
         return method
     return "cobyqa" if isinstance(problem.target, TableTarget) else "least-squares"
+
+
+def interval_factor(seeds: int) -> float:
+    """The 95 % interval's half-width in σ: Student's t₀.₉₇₅ with N − 1 degrees of freedom,
+    as σ rests on a covariance over N seeds (2.26 for 10 seeds, 2.78 for 5)."""
+    return float(stats.t.ppf(0.975, max(seeds - 1, 1)))
 
 
 def resolution_u(method: str) -> float:
@@ -438,9 +445,10 @@ class Calibrator:
                 sigma_u = float(math.sqrt(max(covariance_u[k, k], 0.0) + resolution**2))
                 fitted_parameter.sigma_u = sigma_u
                 fitted_parameter.sigma = sigma_u * abs(q.slope(fitted_parameter.u))
+                half = interval_factor(n_seeds) * sigma_u
                 fitted_parameter.interval = (
-                    q.value(fitted_parameter.u - 2 * sigma_u),
-                    q.value(fitted_parameter.u + 2 * sigma_u),
+                    q.value(fitted_parameter.u - half),
+                    q.value(fitted_parameter.u + half),
                 )
                 fitted_parameter.at_bound = (
                     fitted_parameter.u <= 1e-9 or fitted_parameter.u >= 1 - 1e-9

@@ -236,7 +236,8 @@ def report(result: CalibrationResult, meta: Mapping[str, Any], figure_names: Seq
         "",
         "## Fitted parameters",
         "",
-        "σ and the 95 % interval (±2σ, mapped through the parameter's scale) come from the "
+        "σ and the 95 % interval (±t₀.₉₇₅(N − 1)·σ over N seeds, mapped through the "
+        "parameter's scale) come from the "
         "objective's curvature: a sandwich estimate from the Jacobian at the result, with the "
         "residuals' covariance from the target's spreads (or, where it gives none, the twin's "
         "own seed-to-seed spread: a measured run varies as the twin's runs do) and the common "
