@@ -413,8 +413,12 @@ class Calibrator:
             point = u_hat.copy()
             point[j] += steps[j]
             jac_points.append(point)
+        before = len(self.history)
         fitted_prediction, *shifted = self.evaluate(jac_points, "jacobian")
-        self.history[-len(jac_points)]["phase"] = "fitted"
+        fitted_values = dict(zip([q.name for q in params], self._values(u_hat), strict=True))
+        for entry in self.history[before:]:
+            if entry["values"] == fitted_values:
+                entry["phase"] = "fitted"
         fitted_objective = self.objective(fitted_prediction)
 
         jacobian = np.zeros((obs.measured.size, len(identified)))

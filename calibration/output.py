@@ -67,7 +67,9 @@ def plain(value: Any) -> Any:
 
 
 def write_scenario(file: Path, tree: Mapping[str, Any], header: Sequence[str]) -> None:
-    text = yaml.safe_dump(dict(tree), sort_keys=False, allow_unicode=True, width=100)
+    text = yaml.safe_dump(
+        dict(tree), sort_keys=False, allow_unicode=True, width=100, default_flow_style=None
+    )
     comment = "".join(f"# {line}\n" if line else "#\n" for line in header)
     write_text(file, comment + text)
 
