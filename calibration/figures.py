@@ -197,8 +197,10 @@ def validation(file: Path, result: CalibrationResult) -> str:
     if np.isfinite(low):
         span = [0.0, 1.1 * high]
         ax.plot(span, span, "k--", lw=1, label="predicted = measured")
-    ax.set_xlabel("measured (held out)")
-    ax.set_ylabel("predicted by the fitted twin")
+    units = sorted({v.comparison.observations.unit for v in result.validations} - {"m"})
+    unit = f", {units[0]}" if len(units) == 1 else ""
+    ax.set_xlabel(f"measured (held out){unit}")
+    ax.set_ylabel(f"predicted by the fitted twin{unit}")
     ax.set_title("validation: figures not used in the fit")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)

@@ -222,7 +222,7 @@ def report(result: CalibrationResult, meta: Mapping[str, Any], figure_names: Seq
         "",
         f"- target: `{target.source}` ({target.kind}, {obs.measured.size} numbers"
         + (
-            f", {len(target.rows)} rows)"
+            f", {len(target.rows)} row{'' if len(target.rows) == 1 else 's'})"
             if isinstance(target, TableTarget)
             else f" at {target.t_s.size} times of {target.logged_rows} logged)"
         ),
