@@ -3,7 +3,10 @@
 Sub-commands: ``table3`` (mean x/y deviation, both modes, both paths; Figs. 8, 9), ``table2``
 (motor step response, fuzzy PID against plain PID; Fig. 5), ``heading`` (Fig. 2), ``ablation``,
 ``sweep`` (nail spacing and injected gyro drift), ``montecarlo`` (distributions over many seeds
-against a tolerance) and ``all`` (the paper's and the sweeps, and ``report.md``).
+against a tolerance), ``endurance`` (many laps on three paths), ``budget`` (each error source's
+share), ``consistency`` (the filter's NEES), ``revisit`` (Table 2 and Fig. 2 done another way),
+``midrun`` (the correction switched on mid-run, a drift step) and ``all`` (the paper's, the
+sweeps and the studies of one lap, and ``report.md``).
 
 This package is the command layer over the pure twin: every run is a pure function of a
 configuration and a seed (:func:`experiments.drive.drive`), spread over a process pool or a

@@ -35,6 +35,7 @@ from experiments import (
     consistency,
     endurance,
     heading,
+    midrun,
     montecarlo,
     revisit,
     sweep,
@@ -73,6 +74,7 @@ EXPERIMENTS: dict[str, Callable[[Context], Section]] = {
     "budget": budget.run,
     "consistency": consistency.run,
     "revisit": revisit.run,
+    "midrun": midrun.run,
 }
 #: What ``all`` runs (the Monte Carlo is a study of its own, with hundreds of seeds).
 #: What runs on which paths (the others have their own).
@@ -82,7 +84,7 @@ USES_TOLERANCE = {"montecarlo"}
 #: Seeds by default, where a sub-command wants other than :data:`DEFAULT_SEEDS`.
 SEEDS_BY_DEFAULT = {"montecarlo": montecarlo.DEFAULT_SEEDS}
 #: What runs each navigation profile (--profile), and what drives several laps (--laps N).
-USES_PROFILES = {"table3", "endurance", "budget", "consistency", "revisit", "all"}
+USES_PROFILES = {"table3", "endurance", "budget", "consistency", "revisit", "midrun", "all"}
 LAPS_BY_DEFAULT = {
     "table3": table3.DEFAULT_LAPS,
     "endurance": endurance.DEFAULT_LAPS,
@@ -103,11 +105,12 @@ HELP = {
     "budget": "each error source's share of the improved mode's deviation",
     "consistency": "the filter's NEES against its own covariance, with the 95 %% χ² bounds",
     "revisit": "Table 2 with independently tuned controllers, Fig. 2 with two kinds of gyro",
-    "all": "everything above but endurance and montecarlo (studies of their own), and report.md",
+    "midrun": "the nail correction switched on mid-run, and a gyro drift step, on the trapezoid",
+    "all": "everything above but endurance, montecarlo and midrun (studies of their own), and "
+    "report.md",
 }
-#: What ``all`` runs.
 #: What ``all`` runs: everything but the studies of their own.
-ALL = tuple(name for name in EXPERIMENTS if name not in ("endurance", "montecarlo"))
+ALL = tuple(name for name in EXPERIMENTS if name not in ("endurance", "montecarlo", "midrun"))
 
 
 class UsageError(ValueError):

@@ -9,8 +9,15 @@ over a process pool and put back in order without changing a number.
 
 Figures, sampled at the guidance rate (the twin's metrics rate):
 
-- the paper's Table 3 metric from the twin's own metrics: mean |x_true − x_ref| and
-  |y_true − y_ref| against the nearest point of the planned path;
+- the paper's Table 3 metric: mean |x_true − x_ref| and |y_true − y_ref| against the nearest
+  point of the planned path, and the largest offset from it. The nearest point is searched as
+  the twin's own metrics search it (:class:`twin.metrics.PathTracking`: in a window around the
+  last one, so that a vehicle stays on the leg it drives where legs come close), which gives the
+  twin's figures to the last bit, with one difference: where the point found lies further than
+  :data:`RESEAT_SLACK_M` beyond the nearest point of the whole path, the search is re-seated
+  there (``tracking_reseated`` counts the samples). The twin's window loses its leg when the
+  truth closes a lap some decimetres off the start, as the conventional mode does: its search
+  stays on the closing leg and reads the next leg's driving as an offset of metres;
 - the navigation error |estimate − truth| (what the navigation system gets wrong, as opposed to
   where the vehicle ends up relative to the plan);
 - heading errors against the truth, each wrapped to (−π, π]: the heading in use, the inertial
@@ -19,6 +26,9 @@ Figures, sampled at the guidance rate (the twin's metrics rate):
   events in a row none of which corrected the estimate (a vehicle that has lost the line);
 - where the snapshot has them, the nail navigation's line state (``snapshot.line``): changes of
   state, losses, re-acquisitions and stalls;
+- silent losses: the vehicle further across the path than the sensor bar's capture range (a
+  nail there goes by unseen, so the line is gone in fact) while the line state still says
+  ``locked``, counted once per episode, and the largest offset while ``locked``;
 - with an instrument (``instrument_sigma_m`` > 0), the Table 3 metric as that instrument
   would measure it (:class:`twin.MeasuringInstrument`), beside the true one.
 
@@ -26,6 +36,11 @@ Each lap's figures (:class:`LapFigures`: the deviations, the largest offset from
 navigation error at the lap's end, its nail events and line changes, its duration) are kept in
 ``RunResult.laps``. With ``trace=True`` the per-sample series are returned as well, for the
 figures.
+
+A run whose vehicle has stopped with the alarm raised (the line lost, ``on_lost: stop``) and is
+reported stalled ends there: nothing in the run would move it again (only a reset or a mode
+switch does), so it is flagged incomplete and ``stopped_by_alarm`` at once rather than held to
+the time limit.
 """
 
 import math
@@ -34,7 +49,11 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from twin import MeasuringInstrument, Snapshot, Twin, TwinConfig
+from twin import Path as PlannedPath
+from twin import Snapshot, Twin, TwinConfig
+from twin.metrics import TRUTH_SEARCH_WINDOW_M
+from twin.noise import NormalStream, spawn_generators
+from twin.paths import NearestPoint
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -42,6 +61,12 @@ FloatArray = npt.NDArray[np.float64]
 #: path takes at cruise speed, plus the margin below, is stopped and flagged incomplete.
 TIME_LIMIT_FACTOR = 6.0
 TIME_LIMIT_MARGIN_S = 120.0
+
+#: The nearest point found in the window is re-seated on the nearest of the whole path when that
+#: is nearer by more than this, m; and the whole path is searched only when the point found in
+#: the window is further than :data:`RESEAT_CHECK_M` (a vehicle on its line needs no check).
+RESEAT_SLACK_M = 0.001
+RESEAT_CHECK_M = 0.01
 
 NAIL_EVENT_KINDS = ("read", "ambiguous", "clipped", "unmatched", "missed")
 #: The kinds of nail event whose reading corrected the estimate.
@@ -84,6 +109,73 @@ class RunResult:
     laps: tuple[dict[str, float | int], ...] = ()
 
 
+class _Tracking:
+    """The nearest point of the planned path to each sample, searched in a window around the
+    last one (as :class:`twin.metrics.PathTracking` does), re-seated on the nearest point of the
+    whole path where that is nearer by more than :data:`RESEAT_SLACK_M`."""
+
+    def __init__(self, path: PlannedPath) -> None:
+        self._path = path
+        self._s = 0.0
+        self.reseated = 0
+
+    def nearest(self, x: float, y: float) -> NearestPoint:
+        path = self._path
+        near = path.nearest(x, y, hint_s=self._s, window_m=TRUTH_SEARCH_WINDOW_M)
+        distance = math.hypot(x - near.x, y - near.y)
+        if distance > RESEAT_CHECK_M:
+            whole = path.nearest(x, y)
+            if math.hypot(x - whole.x, y - whole.y) < distance - RESEAT_SLACK_M:
+                near = whole
+                self.reseated += 1
+        self._s = near.s
+        return near
+
+
+class _Deviation:
+    """The running sums of the Table 3 metric: Σ|x − x_ref|, Σ|y − y_ref|, the samples and the
+    largest offset from the plan."""
+
+    def __init__(self, path: PlannedPath) -> None:
+        self.tracking = _Tracking(path)
+        self.sum_x = 0.0
+        self.sum_y = 0.0
+        self.samples = 0
+        self.max_offset = 0.0
+
+    def sample(self, x: float, y: float) -> float:
+        """One sample at (x, y); its signed offset from the plan, m."""
+        near = self.tracking.nearest(x, y)
+        self.sum_x += abs(x - near.x)
+        self.sum_y += abs(y - near.y)
+        self.samples += 1
+        self.max_offset = max(self.max_offset, abs(near.cross_track_m))
+        return near.cross_track_m
+
+    @property
+    def sums(self) -> tuple[float, float]:
+        return self.sum_x, self.sum_y
+
+    def mean(self) -> tuple[float, float]:
+        n = max(self.samples, 1)
+        return self.sum_x / n, self.sum_y / n
+
+
+class _Instrument(_Deviation):
+    """The Table 3 metric as an instrument of σ per axis and sample reads it: the reading
+    (x + e_x, y + e_y) from the run's own ``instrument`` stream, as
+    :class:`twin.MeasuringInstrument` draws it, against the path point nearest to the reading."""
+
+    def __init__(self, path: PlannedPath, sigma_m: float, seed: int) -> None:
+        super().__init__(path)
+        self.sigma_m = sigma_m
+        self._draw = NormalStream(spawn_generators(seed)["instrument"])
+
+    def sample(self, x: float, y: float) -> float:
+        sigma = self.sigma_m
+        return super().sample(x + sigma * self._draw.next(), y + sigma * self._draw.next())
+
+
 class _LapCounter:
     """Sums at the start of the current lap, to take each lap's figures as differences."""
 
@@ -97,15 +189,18 @@ class _LapCounter:
         self.missed = 0
         self.line_changes = 0
         self.lost = 0
+        self.silent = 0
 
     def close(
-        self, snap: Snapshot, nav_error: float, instrument: MeasuringInstrument | None
+        self,
+        snap: Snapshot,
+        nav_error: float,
+        deviation: _Deviation,
+        instrument: _Instrument | None,
     ) -> None:
         """The lap ends at this snapshot."""
-        metrics = snap.metrics
-        n = float(metrics.samples)
-        sx = metrics.mean_abs_x_dev_m * n
-        sy = metrics.mean_abs_y_dev_m * n
+        n = float(deviation.samples)
+        sx, sy = deviation.sums
         start = self._start
         count = max(n - start["samples"], 1.0)
         lap: dict[str, float | int] = {
@@ -120,6 +215,7 @@ class _LapCounter:
             "nails_missed": self.missed,
             "line_changes": self.line_changes,
             "line_lost": self.lost,
+            "silent_losses": self.silent,
         }
         mx = my = ms = 0.0
         if instrument is not None:
@@ -133,6 +229,7 @@ class _LapCounter:
         self._start.update({"mx": mx, "my": my, "ms": ms})
         self.max_cross_track = 0.0
         self.used = self.unused = self.missed = self.line_changes = self.lost = 0
+        self.silent = 0
 
 
 def _wrap(values: FloatArray) -> FloatArray:
@@ -173,15 +270,19 @@ def drive(
     completed = False
     steps = 0
     snap = twin.snapshot()
-    instrument = (
-        MeasuringInstrument(path, instrument_sigma_m, seed) if instrument_sigma_m > 0.0 else None
-    )
+    deviation = _Deviation(path)
+    instrument = _Instrument(path, instrument_sigma_m, seed) if instrument_sigma_m > 0.0 else None
     lap = _LapCounter()
     unused_in_row = 0
     worst_unused_in_row = 0
     line_state = _line_state(snap)
     line = {"changes": 0, "lost": 0, "reacquired": 0, "stalls": 0}
     stalled = _stalled(snap)
+    capture_m = _capture_range_m(twin)
+    off_while_locked = False
+    silent_losses = 0
+    worst_locked_offset = 0.0
+    stopped_by_alarm = False
     while steps < max_steps:
         snap = twin.advance(chunk)
         steps += chunk
@@ -216,16 +317,27 @@ def drive(
             break
         true_pose = snap.true_pose
         estimate = snap.estimate
+        cross_track = deviation.sample(true_pose.x_m, true_pose.y_m)
         if instrument is not None:
             instrument.sample(true_pose.x_m, true_pose.y_m)
-        lap.max_cross_track = max(lap.max_cross_track, abs(snap.cross_track_m))
+        offset = abs(cross_track)
+        lap.max_cross_track = max(lap.max_cross_track, offset)
+        if state == "locked":
+            worst_locked_offset = max(worst_locked_offset, offset)
+            beyond = capture_m is not None and offset > capture_m
+            if beyond and not off_while_locked:
+                silent_losses += 1
+                lap.silent += 1
+            off_while_locked = beyond
+        else:
+            off_while_locked = False
         t_s.append(snap.t_s)
         tx.append(true_pose.x_m)
         ty.append(true_pose.y_m)
         ex.append(estimate.x_m)
         ey.append(estimate.y_m)
         prog.append(snap.progress_m)
-        xt.append(snap.cross_track_m)
+        xt.append(cross_track)
         tyaw.append(snap.true_yaw_rad)
         e_use.append(estimate.yaw_rad - snap.true_yaw_rad)
         e_in.append(snap.inertial_yaw_rad - snap.true_yaw_rad)
@@ -233,12 +345,15 @@ def drive(
         e_dr.append(snap.dead_reckoning.yaw_rad - snap.true_yaw_rad)
         if path.closed and snap.metrics.laps > len(lap.laps):
             nav = math.hypot(estimate.x_m - true_pose.x_m, estimate.y_m - true_pose.y_m)
-            lap.close(snap, nav, instrument)
+            lap.close(snap, nav, deviation, instrument)
             if snap.metrics.laps >= laps:
                 completed = True
                 break
+        if now_stalled and _alarm_stop(snap):
+            stopped_by_alarm = True
+            break
     if not path.closed and tx:
-        lap.close(snap, math.hypot(ex[-1] - tx[-1], ey[-1] - ty[-1]), instrument)
+        lap.close(snap, math.hypot(ex[-1] - tx[-1], ey[-1] - ty[-1]), deviation, instrument)
 
     arrays = [np.asarray(column, dtype=float) for column in columns]
     (a_t, a_tx, a_ty, a_ex, a_ey, a_prog, a_xt, a_tyaw) = arrays[:8]
@@ -250,9 +365,9 @@ def drive(
         "duration_s": float(a_t[-1]) if a_t.size else 0.0,
         "samples": int(metrics.samples),
         "distance_m": float(metrics.distance_m),
-        "mean_abs_x_dev_m": float(metrics.mean_abs_x_dev_m),
-        "mean_abs_y_dev_m": float(metrics.mean_abs_y_dev_m),
-        "max_cross_track_m": float(metrics.max_cross_track_m),
+        "mean_abs_x_dev_m": deviation.mean()[0],
+        "mean_abs_y_dev_m": deviation.mean()[1],
+        "max_cross_track_m": deviation.max_offset,
         "mean_nav_error_m": float(np.mean(nav_error)) if nav_error.size else math.nan,
         "max_nav_error_m": float(np.max(nav_error)) if nav_error.size else math.nan,
         "end_nav_error_m": float(nav_error[-1]) if nav_error.size else math.nan,
@@ -277,9 +392,15 @@ def drive(
         figures["line_reacquired"] = line["reacquired"]
     if stalled is not None:
         figures["stalls"] = line["stalls"]
+    if line_state is not None:
+        figures["silent_losses"] = silent_losses
+        figures["max_cross_track_locked_m"] = worst_locked_offset
+        figures["stopped_by_alarm"] = stopped_by_alarm
+    figures["tracking_reseated"] = deviation.tracking.reseated
     if instrument is not None:
-        figures["measured_mean_abs_x_dev_m"] = instrument.mean_abs_x_dev_m
-        figures["measured_mean_abs_y_dev_m"] = instrument.mean_abs_y_dev_m
+        figures["measured_mean_abs_x_dev_m"], figures["measured_mean_abs_y_dev_m"] = (
+            instrument.mean()
+        )
 
     run_trace = None
     if trace:
@@ -310,6 +431,20 @@ def _line_state(snap: Snapshot) -> str | None:
     if line is None:
         return None
     return str(getattr(line, "state", line))
+
+
+def _alarm_stop(snap: Snapshot) -> bool:
+    """Whether the vehicle stands stopped with the alarm raised over a lost line."""
+    line = getattr(snap, "line", None)
+    return line is not None and getattr(line, "response", None) == "stop"
+
+
+def _capture_range_m(twin: Twin) -> float | None:
+    """How far across the sensor bar a nail is still detected, m, where the twin's nail
+    navigation says (``capture_range_m``); the twin keeps it with its nail navigation only."""
+    nails = getattr(twin, "_nails", None)
+    value = getattr(nails, "capture_range_m", None)
+    return float(value) if value is not None else None
 
 
 def _stalled(snap: Snapshot) -> bool | None:

@@ -483,3 +483,102 @@ def nees(
     axes[-1, 0].set_xlabel("time, s")
     fig.suptitle(title, y=1.0 + 0.04 / len(panels))
     _save(fig, file)
+
+
+def switch_scatter(
+    file: Path,
+    title: str,
+    systems: Mapping[str, Sequence[tuple[float, float, bool, float]]],
+    target: float,
+) -> None:
+    """The largest offset after switching the correction on, against the time of the switch.
+
+    ``systems``: label → (switch time s, largest offset cm, within the bar's reach, the bar's
+    offset at the switch cm) per run; runs switched beyond the bar's reach are drawn hollow, in
+    the right panel against the bar's offset at the switch.
+    """
+    fig, axes = _subplots((11.0, 4.2), 1, 2, sharey=True)
+    count = max(len(systems), 1)
+    for index, (label, runs) in enumerate(systems.items()):
+        c = colour(label, index)
+        shift = 0.25 * (index - (count - 1) / 2)
+        inside = [r for r in runs if r[2] and math.isfinite(r[1])]
+        outside = [r for r in runs if not r[2] and math.isfinite(r[1])]
+        if inside:
+            ax = axes[0]
+            ax.plot(
+                [r[0] + shift for r in inside],
+                [r[1] for r in inside],
+                "o",
+                ms=4,
+                color=c,
+                alpha=0.7,
+                label=label,
+            )
+        for ax, kind in ((axes[1], inside), (axes[1], outside)):
+            if kind:
+                filled = kind is inside
+                ax.plot(
+                    [r[3] for r in kind],
+                    [r[1] for r in kind],
+                    "o",
+                    ms=4,
+                    color=c,
+                    mfc=c if filled else "none",
+                    alpha=0.7,
+                    label=label + ("" if filled else ", beyond the bar's reach"),
+                )
+    for ax in axes:
+        ax.axhline(target, color="k", lw=0.9, ls="--", label=f"target {target:g} cm")
+        ax.set_yscale("log")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8, loc="upper left")
+    axes[0].set_xlabel("switched on at, s")
+    axes[0].set_ylabel("largest offset from the plan over the lap from the first fix, cm")
+    axes[0].set_title("within the bar's reach at the switch")
+    axes[1].set_xlabel("the bar's offset from the line at the switch, cm")
+    axes[1].set_title("against the offset at the switch")
+    fig.suptitle(title)
+    _save(fig, file)
+
+
+def step_outcomes(
+    file: Path,
+    title: str,
+    systems: Mapping[str, Sequence[tuple[int, float, bool, bool]]],
+    reach: Mapping[str, float],
+) -> None:
+    """Per seed, the largest offset after a disturbance; seeds that lost the line marked.
+
+    ``systems``: label → (seed, largest offset cm, line lost, stopped with the alarm) per run;
+    ``reach``: label → the bar's reach, cm, drawn as a line.
+    """
+    fig, ax = _subplots((9.0, 4.0))
+    count = max(len(systems), 1)
+    width = 0.8 / count
+    for index, (label, runs) in enumerate(systems.items()):
+        c = colour(label, index)
+        x = np.asarray([r[0] for r in runs], dtype=float) + (index - (count - 1) / 2) * width
+        values = np.asarray([r[1] for r in runs], dtype=float)
+        lost = np.asarray([r[2] for r in runs], dtype=bool)
+        ax.bar(x[~lost], values[~lost], width, color=c, label=f"{label}: line kept")
+        if np.any(lost):
+            ax.bar(
+                x[lost],
+                values[lost],
+                width,
+                color="none",
+                edgecolor=c,
+                hatch="//",
+                label=f"{label}: line lost, stopped with the alarm",
+            )
+        if label in reach:
+            ax.axhline(reach[label], color=c, lw=0.8, ls=":", label=f"the bar's reach ({label})")
+    ax.set_yscale("log")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.set_xlabel("seed")
+    ax.set_ylabel("largest offset from the plan, cm")
+    ax.set_title(title, fontsize=10)
+    ax.grid(True, axis="y", alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left")
+    _save(fig, file)
