@@ -1,16 +1,25 @@
-"""Filter consistency: the normalised estimation error squared (NEES) of the heading, and of
-the position across the path where the navigation keeps a covariance of it, against the
-filter's own covariance, over seeds, with the 95 % χ² bounds.
+"""Filter consistency: the normalised estimation error squared (NEES) of the navigation's
+estimates against their own covariances, over seeds, with the 95 % χ² bounds.
 
-At each guidance sample of a run (the improved mode of each profile, on each path) the heading
-filter's error e = ψ̂ − ψ (wrapped) and its variance P[0, 0] give ε = e²/P[0, 0]; a filter whose
-covariance is honest has E[ε] = 1 (one state). Over M seeds the average ε̄ = (1/M)·Σ ε_i of a
-consistent filter lies, at each instant, within the two-sided 95 % interval of χ²(M)/M (Bar-
-Shalom, Li and Kirubarajan, *Estimation with Applications to Tracking and Navigation*, §5.4).
-Above it the filter is over-confident (its covariance is too small for the errors it makes),
-below it under-confident. Where the snapshot has the nail navigation's cross-path σ
-(``snapshot.line.cross_sigma_m``) the estimate's cross-path error gets the same test; this
-twin's position estimate otherwise carries no covariance to test.
+At each guidance sample of a run (the improved mode of each profile, on each path) an error e
+of n states and the covariance P the navigation holds for it give ε = eᵀ·P⁻¹·e; a filter whose
+covariance is honest has E[ε] = n. Over M seeds the average ε̄ = (1/M)·Σ ε_i of a consistent
+filter lies, at each instant, within the two-sided 95 % interval of χ²(n·M)/M (Bar-Shalom, Li
+and Kirubarajan, *Estimation with Applications to Tracking and Navigation*, §5.4). Above it the
+filter is over-confident (its covariance is too small for the errors it makes), below it
+under-confident. Three estimates are tested:
+
+- ``heading``: the heading filter of eqs. 2–9, e = ψ̂_f − ψ (wrapped) against its P[0, 0]
+  (n = 1);
+- ``cross_path``: the sensor bar's position across the heading in use, the quantity the line
+  state is judged on: e = n̂·(p − p̂) + a·(ψ − ψ̂), with n̂ = (−sin ψ̂, cos ψ̂) and a the bar's
+  distance ahead of the axle, against the line state's σ across the path at the bar
+  (``snapshot.line.cross_sigma_m``; n = 1);
+- ``pose``: the nail navigation's error state, the truth's position and heading beyond the
+  estimate in use, e = (x − x̂, y − ŷ, ψ − ψ̂), against the 3 × 3 block of the covariance the
+  nail navigation keeps (:class:`twin.fix_filter.FixFilter`; n = 3). The twin keeps that
+  covariance with its nail navigation only, and it is read from there; a twin without it
+  reports the test as not done.
 """
 
 import math
@@ -34,9 +43,20 @@ DURATION_S = 28.0
 CONFIDENCE = 0.95
 
 
+#: The states of each test, n of the χ²(n·M) bounds.
+DOF = {"heading": 1, "cross_path": 1, "pose": 3}
+#: The NeesRun series of each test.
+SERIES = {"heading": "heading", "cross_path": "cross", "pose": "pose"}
+LABELS = {
+    "heading": "heading filter (eqs. 2–9)",
+    "cross_path": "the bar across the path",
+    "pose": "position and heading (nail navigation)",
+}
+
+
 @dataclass(frozen=True, slots=True)
 class NeesRun:
-    """One run's NEES series at the guidance rate (cross-path NaN where not reported)."""
+    """One run's NEES series at the guidance rate (NaN where a covariance is not reported)."""
 
     seed: int
     t_s: FloatArray
@@ -44,6 +64,18 @@ class NeesRun:
     heading_error_rad: FloatArray
     heading_sigma_rad: FloatArray
     cross: FloatArray
+    pose: FloatArray
+    cross_error_m: FloatArray
+    cross_sigma_m: FloatArray
+
+
+def _pose_covariance(twin: Twin) -> FloatArray | None:
+    """The nail navigation's covariance of (e_x, e_y, φ), where the twin keeps one."""
+    fixes = getattr(getattr(twin, "_nails", None), "fixes", None)
+    covariance = getattr(fixes, "P", None)
+    if covariance is None:
+        return None
+    return np.asarray(covariance, dtype=float)[:3, :3]
 
 
 def nees_run(config: TwinConfig, seed: int, duration_s: float = DURATION_S) -> NeesRun:
@@ -51,44 +83,68 @@ def nees_run(config: TwinConfig, seed: int, duration_s: float = DURATION_S) -> N
     twin = Twin(config, seed)
     chunk = config.rates.guidance_every
     steps = round(duration_s / config.rates.base_dt_s / chunk)
-    path = twin.path
-    t, heading, error, sigma, cross = [], [], [], [], []
-    hint_true = hint_est = 0.0
+    ahead = config.magnets.bar_forward_offset_m
+    columns: dict[str, list[float]] = {
+        name: [] for name in ("t", "heading", "error", "sigma", "cross", "pose", "ce", "cs")
+    }
     for _ in range(steps):
         snap = twin.advance(chunk)
         e = math.remainder(snap.filtered_yaw_rad - snap.true_yaw_rad, math.tau)
         p = snap.filter.p_heading_rad2
-        t.append(snap.t_s)
-        heading.append(e * e / p)
-        error.append(e)
-        sigma.append(math.sqrt(p))
+        columns["t"].append(snap.t_s)
+        columns["heading"].append(e * e / p)
+        columns["error"].append(e)
+        columns["sigma"].append(math.sqrt(p))
+        est = snap.estimate
+        true = snap.true_pose
+        error = np.array(
+            [
+                true.x_m - est.x_m,
+                true.y_m - est.y_m,
+                math.remainder(true.yaw_rad - est.yaw_rad, math.tau),
+            ]
+        )
+        normal = np.array([-math.sin(est.yaw_rad), math.cos(est.yaw_rad)])
+        across = float(normal @ error[:2]) + ahead * float(error[2])
         line = getattr(snap, "line", None)
         cross_sigma = getattr(line, "cross_sigma_m", None) if line is not None else None
+        columns["ce"].append(across)
         if cross_sigma is not None and cross_sigma > 0.0:
-            true = path.nearest(snap.true_pose.x_m, snap.true_pose.y_m, hint_true, 0.5)
-            est = path.nearest(snap.estimate.x_m, snap.estimate.y_m, hint_est, 0.5)
-            hint_true, hint_est = true.s, est.s
-            offset = est.cross_track_m - true.cross_track_m
-            cross.append(offset * offset / (cross_sigma * cross_sigma))
+            columns["cross"].append(across * across / (cross_sigma * cross_sigma))
+            columns["cs"].append(float(cross_sigma))
         else:
-            cross.append(math.nan)
+            columns["cross"].append(math.nan)
+            columns["cs"].append(math.nan)
+        covariance = _pose_covariance(twin)
+        nees = math.nan
+        if covariance is not None:
+            try:
+                nees = float(error @ np.linalg.solve(covariance, error))
+            except np.linalg.LinAlgError:
+                nees = math.nan
+        columns["pose"].append(nees)
         if snap.finished:
             break
+    arrays = {name: np.asarray(values, dtype=float) for name, values in columns.items()}
     return NeesRun(
         seed=seed,
-        t_s=np.asarray(t, dtype=float),
-        heading=np.asarray(heading, dtype=float),
-        heading_error_rad=np.asarray(error, dtype=float),
-        heading_sigma_rad=np.asarray(sigma, dtype=float),
-        cross=np.asarray(cross, dtype=float),
+        t_s=arrays["t"],
+        heading=arrays["heading"],
+        heading_error_rad=arrays["error"],
+        heading_sigma_rad=arrays["sigma"],
+        cross=arrays["cross"],
+        pose=arrays["pose"],
+        cross_error_m=arrays["ce"],
+        cross_sigma_m=arrays["cs"],
     )
 
 
-def bounds(seeds: int) -> tuple[float, float]:
-    """The two-sided 95 % interval of the average of ``seeds`` χ²(1) variables."""
+def bounds(seeds: int, states: int = 1) -> tuple[float, float]:
+    """The two-sided 95 % interval of the average of ``seeds`` χ²(``states``) variables."""
     alpha = 1.0 - CONFIDENCE
-    low = float(scipy.stats.chi2.ppf(alpha / 2.0, seeds)) / seeds
-    high = float(scipy.stats.chi2.ppf(1.0 - alpha / 2.0, seeds)) / seeds
+    dof = seeds * states
+    low = float(scipy.stats.chi2.ppf(alpha / 2.0, dof)) / seeds
+    high = float(scipy.stats.chi2.ppf(1.0 - alpha / 2.0, dof)) / seeds
     return low, high
 
 
@@ -124,7 +180,8 @@ def verdict_of(average_nees: FloatArray, low: float, high: float) -> dict[str, A
 
 def run(ctx: Context) -> Section:
     """Run the consistency test, write consistency.json, consistency.md and its figures."""
-    low, high = bounds(len(ctx.seeds))
+    m = len(ctx.seeds)
+    limits = {state: bounds(m, dof) for state, dof in DOF.items()}
     summary: dict[str, Any] = {}
     figure_files = []
     rows = []
@@ -140,75 +197,123 @@ def run(ctx: Context) -> Section:
         n = len(ctx.seeds)
         by_profile = {p: results[i * n : (i + 1) * n] for i, p in enumerate(ctx.profiles)}
         summary[path] = {}
-        heading_curves: dict[str, FloatArray] = {}
-        cross_curves: dict[str, FloatArray] = {}
+        curves: dict[str, dict[str, FloatArray]] = {state: {} for state in DOF}
         # The samples every run has (an open path ends when its vehicle arrives).
         common = min(len(r.t_s) for r in results)
         t = results[0].t_s[:common]
         for profile, runs in by_profile.items():
-            _, heading = average(runs, "heading", common)
-            _, cross = average(runs, "cross", common)
             label = improved_label(profile)
-            heading_curves[label] = heading
             errors = np.concatenate([r.heading_error_rad for r in runs])
             sigmas = np.concatenate([r.heading_sigma_rad for r in runs])
+            cross_errors = np.concatenate([r.cross_error_m for r in runs])
+            cross_sigmas = np.concatenate([r.cross_sigma_m for r in runs])
             entry: dict[str, Any] = {
-                "heading": verdict_of(heading, low, high),
-                "cross_path": verdict_of(cross, low, high),
                 "heading_rms_error_deg": math.degrees(float(np.sqrt(np.mean(errors**2)))),
                 "heading_median_sigma_deg": math.degrees(float(np.median(sigmas))),
+                "cross_rms_error_mm": 1000.0 * float(np.sqrt(np.mean(cross_errors**2))),
+                "cross_median_sigma_mm": 1000.0 * float(np.nanmedian(cross_sigmas))
+                if np.any(np.isfinite(cross_sigmas))
+                else math.nan,
             }
-            if entry["cross_path"]["reported"]:
-                cross_curves[label] = cross
+            for state, dof in DOF.items():
+                _, average_nees = average(runs, SERIES[state], common)
+                low, high = limits[state]
+                entry[state] = {**verdict_of(average_nees, low, high), "states": dof}
+                if entry[state]["reported"]:
+                    curves[state][label] = average_nees / dof
             summary[path][profile] = entry
-            for state in ("heading", "cross_path"):
+            for state in DOF:
                 v = entry[state]
                 if not v["reported"]:
-                    rows.append([path, label, state, "not reported", "–", "–", "–"])
+                    rows.append([path, label, LABELS[state], "not reported", "–", "–", "–"])
                     continue
                 rows.append(
                     [
                         path,
                         label,
-                        state,
+                        f"{LABELS[state]} (n = {DOF[state]})",
                         f"{v['time_average']:.3g} (median {v['median']:.3g})",
                         f"{100 * v['share_above_upper']:.0f} %",
                         f"{100 * v['share_below_lower']:.0f} %",
                         v["reading"],
                     ]
                 )
-        panels = [(f"{path}: heading", t, heading_curves)]
-        if cross_curves:
-            panels.append((f"{path}: position across the path", t, cross_curves))
+        panels = [
+            (
+                f"{path}: {LABELS[state]}",
+                t,
+                curves[state],
+                (limits[state][0] / DOF[state], limits[state][1] / DOF[state]),
+            )
+            for state in DOF
+            if curves[state]
+        ]
         name = f"nees_{path}.png"
         figures.nees(
             ctx.out / name,
-            f"{path}: average NEES over {len(ctx.seeds)} seeds (1 = consistent)",
+            f"{path}: average NEES over {m} seeds, per state (1 = consistent)",
             panels,
-            (low, high),
-            "average NEES",
+            "average NEES / states",
         )
         figure_files.append(name)
     data = ctx.meta("consistency")
-    data["bounds"] = {"confidence": CONFIDENCE, "low": low, "high": high, "seeds": len(ctx.seeds)}
+    low, high = limits["heading"]
+    data["bounds"] = {
+        "confidence": CONFIDENCE,
+        "low": low,
+        "high": high,
+        "seeds": m,
+        "by_state": {
+            state: {"states": DOF[state], "low": lo, "high": hi}
+            for state, (lo, hi) in limits.items()
+        },
+    }
     data["duration_s"] = DURATION_S
     data["summary"] = summary
     write_json(ctx.out / "consistency.json", data)
     header = [
         "path",
         "system",
-        "state",
+        "estimate",
         "average NEES over time",
         "time above the bound",
         "time below",
         "reading",
     ]
-    caption = (
-        f"the average NEES of {len(ctx.seeds)} seeds over {DURATION_S:g} s, against its 95 % "
-        f"bounds [{low:.3f}, {high:.3f}] (χ²({len(ctx.seeds)})/{len(ctx.seeds)}); above: "
-        "over-confident, below: under-confident"
+    bounds_text = "; ".join(
+        f"n = {DOF[state]}: [{lo:.3f}, {hi:.3f}]"
+        for state, (lo, hi) in limits.items()
+        if state != "cross_path"
     )
-    console = "\n".join([f"Consistency: {caption}", text_table(header, rows)])
+    caption = (
+        f"the average NEES of {m} seeds over {DURATION_S:g} s (a consistent filter averages n, "
+        f"the number of states), against its 95 % bounds χ²(n·{m})/{m} ({bounds_text}); "
+        "above: over-confident, below: under-confident"
+    )
+    size_header = [
+        "path",
+        "system",
+        "heading filter: RMS error / median σ, °",
+        "the bar across the path: RMS error / median σ, mm",
+    ]
+    size_rows = [
+        [
+            path,
+            improved_label(profile),
+            f"{e['heading_rms_error_deg']:.2f} / {e['heading_median_sigma_deg']:.2f}",
+            f"{e['cross_rms_error_mm']:.1f} / {e['cross_median_sigma_mm']:.1f}",
+        ]
+        for path, by_profile_entry in summary.items()
+        for profile, e in by_profile_entry.items()
+    ]
+    console = "\n".join(
+        [
+            f"Consistency: {caption}",
+            text_table(header, rows),
+            "",
+            text_table(size_header, size_rows),
+        ]
+    )
     md = "\n".join(
         [
             "## Filter consistency: NEES against the filter's own covariance",
@@ -216,6 +321,10 @@ def run(ctx: Context) -> Section:
             f"Consistency, {caption}.",
             "",
             markdown_table(header, rows),
+            "",
+            "The sizes behind it, over all samples of all seeds:",
+            "",
+            markdown_table(size_header, size_rows),
             "",
             *[f"![{name}]({name})" for name in figure_files],
         ]

@@ -26,9 +26,13 @@ Figures, sampled at the guidance rate (the twin's metrics rate):
   events in a row none of which corrected the estimate (a vehicle that has lost the line);
 - where the snapshot has them, the nail navigation's line state (``snapshot.line``): changes of
   state, losses, re-acquisitions and stalls;
-- silent losses: the vehicle further across the path than the sensor bar's capture range (a
-  nail there goes by unseen, so the line is gone in fact) while the line state still says
-  ``locked``, counted once per episode, and the largest offset while ``locked``;
+- silent losses: the vehicle further from the plan than the sensor bar's capture range (a nail
+  there goes by unseen, so the line is gone in fact) while the line state still says
+  ``locked``, and still says so :data:`SILENT_AFTER_SPACINGS` nail spacings of driving at cruise
+  speed later (the line watch hears of a loss at the next nail, or from its covariance: between
+  two nails it cannot know); beside them every episode beyond the capture range while
+  ``locked``, the longest, the largest offset while ``locked`` and the time spent ``degraded``
+  and ``lost``;
 - with an instrument (``instrument_sigma_m`` > 0), the Table 3 metric as that instrument
   would measure it (:class:`twin.MeasuringInstrument`), beside the true one.
 
@@ -67,6 +71,9 @@ TIME_LIMIT_MARGIN_S = 120.0
 #: the window is further than :data:`RESEAT_CHECK_M` (a vehicle on its line needs no check).
 RESEAT_SLACK_M = 0.001
 RESEAT_CHECK_M = 0.01
+#: Nail spacings of driving at cruise speed after which a vehicle beyond the bar's capture range
+#: with its line state still ``locked`` is a silent loss.
+SILENT_AFTER_SPACINGS = 1.5
 
 NAIL_EVENT_KINDS = ("read", "ambiguous", "clipped", "unmatched", "missed")
 #: The kinds of nail event whose reading corrected the estimate.
@@ -176,6 +183,49 @@ class _Instrument(_Deviation):
         return super().sample(x + sigma * self._draw.next(), y + sigma * self._draw.next())
 
 
+class SilentLossWatch:
+    """Episodes of a vehicle beyond the bar's capture range while its line state says
+    ``locked``; one that lasts ``grace_s`` is a silent loss (see the module's docstring)."""
+
+    def __init__(self, capture_m: float | None, grace_s: float) -> None:
+        self.capture_m = capture_m
+        self.grace_s = grace_s
+        self._since: float | None = None
+        self._counted = False
+        self.episodes = 0
+        self.silent = 0
+        self.longest_s = 0.0
+        self.worst_locked_m = 0.0
+
+    @classmethod
+    def of(cls, twin: Twin) -> "SilentLossWatch":
+        """The watch for a twin: its bar's capture range, and the time to drive
+        :data:`SILENT_AFTER_SPACINGS` nail spacings at cruise speed."""
+        config = twin.config
+        grace = SILENT_AFTER_SPACINGS * config.nails.spacing_m / config.guidance.cruise_speed_m_s
+        return cls(capture_range_m(twin), grace)
+
+    def sample(self, t_s: float, state: str | None, offset_m: float) -> bool:
+        """One sample of the line state and the vehicle's offset from the plan; whether a
+        silent loss is counted at it."""
+        locked = state == "locked"
+        if locked:
+            self.worst_locked_m = max(self.worst_locked_m, offset_m)
+        if not (locked and self.capture_m is not None and offset_m > self.capture_m):
+            self._since = None
+            self._counted = False
+            return False
+        if self._since is None:
+            self._since = t_s
+            self.episodes += 1
+        self.longest_s = max(self.longest_s, t_s - self._since)
+        if self._counted or t_s - self._since < self.grace_s:
+            return False
+        self._counted = True
+        self.silent += 1
+        return True
+
+
 class _LapCounter:
     """Sums at the start of the current lap, to take each lap's figures as differences."""
 
@@ -278,10 +328,8 @@ def drive(
     line_state = _line_state(snap)
     line = {"changes": 0, "lost": 0, "reacquired": 0, "stalls": 0}
     stalled = _stalled(snap)
-    capture_m = _capture_range_m(twin)
-    off_while_locked = False
-    silent_losses = 0
-    worst_locked_offset = 0.0
+    silent = SilentLossWatch.of(twin)
+    time_in = {"degraded": 0.0, "lost": 0.0}
     stopped_by_alarm = False
     while steps < max_steps:
         snap = twin.advance(chunk)
@@ -322,15 +370,10 @@ def drive(
             instrument.sample(true_pose.x_m, true_pose.y_m)
         offset = abs(cross_track)
         lap.max_cross_track = max(lap.max_cross_track, offset)
-        if state == "locked":
-            worst_locked_offset = max(worst_locked_offset, offset)
-            beyond = capture_m is not None and offset > capture_m
-            if beyond and not off_while_locked:
-                silent_losses += 1
-                lap.silent += 1
-            off_while_locked = beyond
-        else:
-            off_while_locked = False
+        if state in time_in:
+            time_in[state] += chunk * config.rates.base_dt_s
+        if silent.sample(snap.t_s, state, offset):
+            lap.silent += 1
         t_s.append(snap.t_s)
         tx.append(true_pose.x_m)
         ty.append(true_pose.y_m)
@@ -393,8 +436,12 @@ def drive(
     if stalled is not None:
         figures["stalls"] = line["stalls"]
     if line_state is not None:
-        figures["silent_losses"] = silent_losses
-        figures["max_cross_track_locked_m"] = worst_locked_offset
+        figures["silent_losses"] = silent.silent
+        figures["beyond_capture_while_locked"] = silent.episodes
+        figures["longest_beyond_capture_locked_s"] = silent.longest_s
+        figures["max_cross_track_locked_m"] = silent.worst_locked_m
+        figures["time_degraded_s"] = time_in["degraded"]
+        figures["time_lost_s"] = time_in["lost"]
         figures["stopped_by_alarm"] = stopped_by_alarm
     figures["tracking_reseated"] = deviation.tracking.reseated
     if instrument is not None:
@@ -439,7 +486,7 @@ def _alarm_stop(snap: Snapshot) -> bool:
     return line is not None and getattr(line, "response", None) == "stop"
 
 
-def _capture_range_m(twin: Twin) -> float | None:
+def capture_range_m(twin: Twin) -> float | None:
     """How far across the sensor bar a nail is still detected, m, where the twin's nail
     navigation says (``capture_range_m``); the twin keeps it with its nail navigation only."""
     nails = getattr(twin, "_nails", None)

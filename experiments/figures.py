@@ -458,18 +458,24 @@ def share_bars(
 def nees(
     file: Path,
     title: str,
-    panels: Sequence[tuple[str, npt.NDArray[np.float64], Mapping[str, npt.NDArray[np.float64]]]],
-    bounds: tuple[float, float],
+    panels: Sequence[
+        tuple[
+            str,
+            npt.NDArray[np.float64],
+            Mapping[str, npt.NDArray[np.float64]],
+            tuple[float, float],
+        ]
+    ],
     ylabel: str,
 ) -> None:
-    """The average NEES over seeds against time, one panel per state, with the 95 % χ² bounds.
+    """The average NEES over seeds against time, one panel per estimate, with its 95 % χ²
+    bounds.
 
-    ``panels``: (title, t_s, {label: average NEES per sample}); ``bounds``: the two-sided 95 %
-    interval of the average of M χ²(1) variables.
+    ``panels``: (title, t_s, {label: average NEES per sample}, (low, high) bounds), the NEES
+    and its bounds divided by the number of states, so that 1 is consistent in every panel.
     """
     fig, axes = _subplots((9.0, 3.2 * len(panels)), len(panels), 1, squeeze=False, sharex=True)
-    lo, hi = bounds
-    for ax, (panel_title, t, curves) in zip(axes[:, 0], panels, strict=True):
+    for ax, (panel_title, t, curves, (lo, hi)) in zip(axes[:, 0], panels, strict=True):
         for index, (label, values) in enumerate(curves.items()):
             ax.plot(t, values, lw=1.0, color=colour(label, index), label=label)
         ax.axhline(lo, color="k", lw=0.8, ls="--", label="95 % bounds")
@@ -493,9 +499,9 @@ def switch_scatter(
 ) -> None:
     """The largest offset after switching the correction on, against the time of the switch.
 
-    ``systems``: label → (switch time s, largest offset cm, within the bar's reach, the bar's
-    offset at the switch cm) per run; runs switched beyond the bar's reach are drawn hollow, in
-    the right panel against the bar's offset at the switch.
+    ``systems``: label → (switch time s, largest offset cm, within the bar's reach, the
+    vehicle's offset at the switch cm) per run; runs switched beyond the bar's reach are drawn
+    hollow, in the right panel against the offset at the switch.
     """
     fig, axes = _subplots((11.0, 4.2), 1, 2, sharey=True)
     count = max(len(systems), 1)
@@ -536,7 +542,7 @@ def switch_scatter(
     axes[0].set_xlabel("switched on at, s")
     axes[0].set_ylabel("largest offset from the plan over the lap from the first fix, cm")
     axes[0].set_title("within the bar's reach at the switch")
-    axes[1].set_xlabel("the bar's offset from the line at the switch, cm")
+    axes[1].set_xlabel("the vehicle's offset from the plan at the switch, cm")
     axes[1].set_title("against the offset at the switch")
     fig.suptitle(title)
     _save(fig, file)

@@ -5,19 +5,23 @@ and a gyro drift the navigation did not expect, injected at once.
 conventional mode on the trapezoid and is switched to the improved mode (of each profile) at
 each of :data:`SWITCH_TIMES_S`. The switch opens a fresh fix window from the estimate as it is
 (:meth:`twin.Twin.set_mode`); the question is whether the first nails take the vehicle back to
-the line. A switch counts against the target only while the sensor bar is still within its
-reach of the line (its calibrated range, the table's ±28–30 mm): a vehicle further off is past
-what any nail reading can tell it, and its line state is what matters then. Per run: the bar's
-offset from the line at the switch, the time to the first applied fix, the largest true offset
-of the vehicle from the plan over the lap (one path length driven) that starts at that fix and
-over the lap after it, and whether the line was ever lost (and the vehicle stopped with the
-alarm). Target (issue 11): at most 5 cm within one lap, that is over the lap from the first fix.
+the line. A switch counts against the target only while the vehicle is still within the sensor
+bar's reach of the line (the bar's calibrated range, the table's ±28–30 mm): a vehicle further
+off is past what a nail reading can tell it, and its line state is what matters then. Per run:
+the vehicle's offset from the plan at the switch, the time to the first applied fix, the
+largest offset over the lap (one path length driven) that starts at that fix and over the lap
+after it, and whether the line was ever lost (and the vehicle stopped with the alarm). Target
+(issue 11): at most 5 cm within one lap, that is over the lap from the first fix. Offsets are
+distances to the nearest point of the whole planned path (the trapezoid's legs lie far apart).
 
 **A drift step.** The improved mode drives :data:`STEP_AT_S` s, then the gyro's drift steps
 by :data:`STEP_DPS` °/s at once (a gyro warming, a fault) and the run goes on for
 :data:`STEP_RUN_S` s. A vehicle keeps the line or, if the drift is learnt too slowly and the
 line is lost, stops with the alarm raised; the one outcome that must not happen is a silent one:
-the vehicle beyond the bar's capture range while the line state still says ``locked``.
+the vehicle beyond the bar's capture range while the line state still says ``locked``, and still
+says so after the time it takes to drive to the next nail and half way to the one after
+(:class:`experiments.drive.SilentLossWatch`). Each run also reports how long its vehicle was
+beyond the capture range while ``locked`` at the longest (the nail under-read before the loss).
 """
 
 import dataclasses
@@ -26,6 +30,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from experiments import figures
+from experiments.drive import SilentLossWatch
 from experiments.output import (
     Context,
     Section,
@@ -61,7 +66,7 @@ class SwitchRun:
 
     seed: int
     switch_s: float
-    bar_offset_m: float
+    offset_at_switch_m: float
     reach_m: float
     first_fix_after_s: float
     max_before_fix_m: float
@@ -70,11 +75,12 @@ class SwitchRun:
     line_lost: bool
     stopped_by_alarm: bool
     silent_loss: bool
+    longest_beyond_capture_locked_s: float
     end_state: str
 
     @property
     def in_reach(self) -> bool:
-        return self.bar_offset_m <= self.reach_m
+        return self.offset_at_switch_m <= self.reach_m
 
 
 @dataclass(frozen=True, slots=True)
@@ -82,29 +88,22 @@ class StepRun:
     """One drift step: the largest offset after it, and how the line came out of it."""
 
     seed: int
+    state_at_step: str
     max_after_step_m: float
     max_while_locked_m: float
     line_lost: bool
     stopped_by_alarm: bool
     silent_loss: bool
+    longest_beyond_capture_locked_s: float
     lost_at_s: float
     end_state: str
 
 
-def _bar_offset_m(twin: Twin, snap: Snapshot) -> float:
-    """How far across the path the sensor bar's centre is, m (the bar is ahead of the axle)."""
+def _offset_m(twin: Twin, snap: Snapshot) -> float:
+    """How far the vehicle is from the nearest point of the planned path, m."""
     pose = snap.true_pose
-    ahead = twin.config.magnets.bar_forward_offset_m
-    x = pose.x_m + ahead * math.cos(pose.yaw_rad)
-    y = pose.y_m + ahead * math.sin(pose.yaw_rad)
-    return abs(twin.path.nearest(x, y, snap.progress_m + ahead, 0.5).cross_track_m)
-
-
-def _capture_m(twin: Twin) -> float:
-    """How far across the bar a nail is still detected, m, as the twin's nail navigation says
-    (it keeps that range with itself only); infinite where it does not say."""
-    value = getattr(getattr(twin, "_nails", None), "capture_range_m", None)
-    return float(value) if value is not None else math.inf
+    near = twin.path.nearest(pose.x_m, pose.y_m)
+    return math.hypot(pose.x_m - near.x, pose.y_m - near.y)
 
 
 def switch_on(config: TwinConfig, seed: int, switch_s: float) -> SwitchRun:
@@ -114,20 +113,20 @@ def switch_on(config: TwinConfig, seed: int, switch_s: float) -> SwitchRun:
     twin = Twin(config.model_copy(update={"mode": ModeConfig.conventional()}), seed)
     snap = twin.run_for(switch_s)
     reach = twin.calibration.table_range_m or twin.calibration.linear_range_m
-    capture = _capture_m(twin)
-    bar_offset = _bar_offset_m(twin, snap)
+    watch = SilentLossWatch.of(twin)
+    at_switch = _offset_m(twin, snap)
     twin.set_mode(improved)
     chunk = config.rates.guidance_every
     lap_m = twin.path.length
     first_fix_t = math.nan
     fix_distance = 0.0
     before = first = second = 0.0
-    lost = silent = False
+    lost = False
     while True:
         snap = twin.advance(chunk)
-        offset = abs(snap.cross_track_m)
+        offset = _offset_m(twin, snap)
         lost = lost or snap.line.state == "lost"
-        silent = silent or (snap.line.state == "locked" and offset > capture)
+        watch.sample(snap.t_s, snap.line.state, offset)
         if math.isnan(first_fix_t):
             if any(e.decision == "applied" for e in snap.nail_events):
                 first_fix_t = snap.t_s
@@ -151,7 +150,7 @@ def switch_on(config: TwinConfig, seed: int, switch_s: float) -> SwitchRun:
     return SwitchRun(
         seed=seed,
         switch_s=switch_s,
-        bar_offset_m=bar_offset,
+        offset_at_switch_m=at_switch,
         reach_m=reach,
         first_fix_after_s=first_fix_t - switch_s if fixed else math.nan,
         max_before_fix_m=before,
@@ -159,7 +158,8 @@ def switch_on(config: TwinConfig, seed: int, switch_s: float) -> SwitchRun:
         max_second_lap_m=second if fixed else math.nan,
         line_lost=lost,
         stopped_by_alarm=snap.line.response == "stop",
-        silent_loss=silent,
+        silent_loss=watch.silent > 0,
+        longest_beyond_capture_locked_s=watch.longest_s,
         end_state=snap.line.state,
     )
 
@@ -168,31 +168,31 @@ def drift_step(config: TwinConfig, seed: int) -> StepRun:
     """Drive ``config`` for :data:`STEP_AT_S`, step the gyro's drift by :data:`STEP_DPS` and go
     on for :data:`STEP_RUN_S`."""
     twin = Twin(config, seed)
-    twin.run_for(STEP_AT_S)
-    capture = _capture_m(twin)
+    at_step = twin.run_for(STEP_AT_S)
+    watch = SilentLossWatch.of(twin)
     twin.set_gyro_drift(GyroDrift(bias_dps=STEP_DPS))
     chunk = config.rates.guidance_every
-    worst = worst_locked = 0.0
-    lost = silent = False
+    worst = 0.0
+    lost = False
     lost_at = math.nan
     snap = twin.snapshot()
     while snap.t_s < STEP_AT_S + STEP_RUN_S:
         snap = twin.advance(chunk)
-        offset = abs(snap.cross_track_m)
+        offset = _offset_m(twin, snap)
         worst = max(worst, offset)
-        if snap.line.state == "locked":
-            worst_locked = max(worst_locked, offset)
-            silent = silent or offset > capture
+        watch.sample(snap.t_s, snap.line.state, offset)
         if snap.line.state == "lost" and not lost:
             lost = True
             lost_at = snap.t_s
     return StepRun(
         seed=seed,
+        state_at_step=at_step.line.state,
         max_after_step_m=worst,
-        max_while_locked_m=worst_locked,
+        max_while_locked_m=watch.worst_locked_m,
         line_lost=lost,
         stopped_by_alarm=snap.line.response == "stop",
-        silent_loss=silent,
+        silent_loss=watch.silent > 0,
+        longest_beyond_capture_locked_s=watch.longest_s,
         lost_at_s=lost_at,
         end_state=snap.line.state,
     )
@@ -214,7 +214,7 @@ def switch_summary(runs: list[SwitchRun]) -> dict[str, Any]:
         by_time[f"{t:g}"] = {
             "runs": len(at),
             "in_reach": len(inside),
-            "bar_offset_cm": spread([_cm(r.bar_offset_m) for r in at]).as_dict(),
+            "offset_at_switch_cm": spread([_cm(r.offset_at_switch_m) for r in at]).as_dict(),
             "first_fix_after_s": spread([r.first_fix_after_s for r in inside]).as_dict(),
             "max_first_lap_cm": spread([_cm(r.max_first_lap_m) for r in inside]).as_dict(),
             "max_second_lap_cm": spread([_cm(r.max_second_lap_m) for r in inside]).as_dict(),
@@ -237,7 +237,7 @@ def switch_summary(runs: list[SwitchRun]) -> dict[str, Any]:
             {
                 "seed": r.seed,
                 "switch_s": r.switch_s,
-                "bar_offset_cm": _cm(r.bar_offset_m),
+                "offset_at_switch_cm": _cm(r.offset_at_switch_m),
                 "line_lost": r.line_lost,
                 "stopped_by_alarm": r.stopped_by_alarm,
                 "end_state": r.end_state,
@@ -254,12 +254,19 @@ def step_summary(runs: list[StepRun]) -> dict[str, Any]:
     kept = [r for r in runs if not r.line_lost]
     return {
         "runs": len(runs),
+        "lost_before_the_step_seeds": [r.seed for r in runs if r.state_at_step == "lost"],
         "kept_the_line": len(kept),
         "lost_seeds": [r.seed for r in runs if r.line_lost],
         "lost_and_stopped_seeds": [r.seed for r in runs if r.line_lost and r.stopped_by_alarm],
         "silent_losses": sum(r.silent_loss for r in runs),
         "max_after_step_cm_kept": spread([_cm(r.max_after_step_m) for r in kept]).as_dict(),
         "max_while_locked_cm": spread([_cm(r.max_while_locked_m) for r in runs]).as_dict(),
+        "longest_beyond_capture_locked_s": spread(
+            [r.longest_beyond_capture_locked_s for r in runs]
+        ).as_dict(),
+        "seeds_beyond_capture_while_locked": [
+            r.seed for r in runs if r.longest_beyond_capture_locked_s > 0.0
+        ],
     }
 
 
@@ -317,7 +324,7 @@ def run(ctx: Context) -> Section:
         f"first fix ({seeds_note(ctx.seeds)})",
         {
             improved_label(p): [
-                (r.switch_s, _cm(r.max_first_lap_m), r.in_reach, _cm(r.bar_offset_m))
+                (r.switch_s, _cm(r.max_first_lap_m), r.in_reach, _cm(r.offset_at_switch_m))
                 for r in switches[p]
             ]
             for p in ctx.profiles
@@ -373,7 +380,7 @@ def run(ctx: Context) -> Section:
                 f"the first fix (worst {s['max_first_lap_cm']['max']:.2f} cm)",
             )
         )
-    time_header = ["profile", "switch at, s", "in reach", "bar offset at the switch, cm"]
+    time_header = ["profile", "switch at, s", "in reach", "offset at the switch, cm"]
     time_header += ["max offset, lap from the first fix, cm", "met"]
     time_rows = []
     for p in ctx.profiles:
@@ -383,7 +390,7 @@ def run(ctx: Context) -> Section:
                     p,
                     t,
                     f"{e['in_reach']} of {e['runs']}",
-                    _cell(e["bar_offset_cm"]),
+                    _cell(e["offset_at_switch_cm"]),
                     _cell(e["max_first_lap_cm"]),
                     f"{e['met']} of {e['in_reach']}",
                 ]
@@ -391,10 +398,12 @@ def run(ctx: Context) -> Section:
     step_header = [
         "profile",
         "kept the line",
+        "lost before the step (seeds)",
         "lost (seeds)",
         "of them stopped with the alarm",
         "max offset after the step (line kept), cm",
         "max offset while locked, cm",
+        "beyond the capture range while locked: seeds, longest s",
         "silent losses",
     ]
     step_rows = []
@@ -404,10 +413,13 @@ def run(ctx: Context) -> Section:
             [
                 p,
                 f"{s['kept_the_line']} of {s['runs']}",
-                ", ".join(map(str, s["lost_seeds"])) or "none",
-                ", ".join(map(str, s["lost_and_stopped_seeds"])) or "none",
+                _seeds(s["lost_before_the_step_seeds"]),
+                _seeds(s["lost_seeds"]),
+                _seeds(s["lost_and_stopped_seeds"]),
                 _cell(s["max_after_step_cm_kept"]),
                 _cell(s["max_while_locked_cm"]),
+                f"{', '.join(map(str, s['seeds_beyond_capture_while_locked'])) or 'none'}; "
+                f"{s['longest_beyond_capture_locked_s']['max']:.2f}",
                 str(s["silent_losses"]),
             ]
         )
@@ -462,6 +474,13 @@ def run(ctx: Context) -> Section:
     )
     write_text(ctx.out / "midrun.md", md)
     return Section("midrun", "Changes mid-run", console, md, figure_files, lines)
+
+
+def _seeds(seeds: list[int], most: int = 12) -> str:
+    if not seeds:
+        return "none"
+    shown = ", ".join(map(str, seeds[:most]))
+    return shown + (f" and {len(seeds) - most} more" if len(seeds) > most else "")
 
 
 def _fields(run: SwitchRun | StepRun) -> dict[str, Any]:

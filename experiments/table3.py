@@ -19,6 +19,7 @@ cells and a reduction of 40–60 % on both paths (the paper's ≈ 50 %); the ext
 reduction of at least 60 %. Judged on the first lap, the paper's experiment.
 """
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -83,9 +84,36 @@ def per_seed(results: Sequence[RunResult], key: str) -> list[float]:
     return [float(r.figures[key]) for r in results]
 
 
-def first_lap(results: Sequence[RunResult], key: str) -> list[float]:
-    """The first lap's figure per seed (the whole run's when it has one lap)."""
-    return [float(r.laps[0][key]) if len(r.laps) > 1 else float(r.figures[key]) for r in results]
+def first_lap(results: Sequence[RunResult], key: str, closed: bool = True) -> list[float]:
+    """The first lap's figure per seed (the whole run's when it has one lap); NaN for a run
+    whose first lap never ended (a vehicle stopped with the alarm raised): a part of a lap is
+    not a lap's figure."""
+    values = []
+    for r in results:
+        if closed:
+            if len(r.laps) > 1:
+                values.append(float(r.laps[0][key]))
+            elif r.laps:
+                values.append(float(r.figures[key]))
+            else:
+                values.append(math.nan)
+        else:
+            values.append(float(r.figures[key]) if r.figures["completed"] else math.nan)
+    return values
+
+
+def stops(runs: Sequence[RunResult]) -> dict[str, Any]:
+    """The runs that did not drive all their laps: the seeds stopped with the alarm raised (a
+    lost line), when, and the seeds that ran out of time."""
+    stopped = [r for r in runs if r.figures.get("stopped_by_alarm")]
+    return {
+        "incomplete_seeds": [r.seed for r in runs if not r.figures["completed"]],
+        "stopped_by_alarm_seeds": [r.seed for r in stopped],
+        "stopped_at_s": spread([float(r.figures["duration_s"]) for r in stopped]).as_dict(),
+        "line_lost": sum(int(r.figures.get("line_lost", 0)) for r in runs),
+        "silent_losses": sum(int(r.figures.get("silent_losses", 0)) for r in runs),
+        "laps_completed": spread([float(len(r.laps)) for r in runs]).as_dict(),
+    }
 
 
 def mode_entry(runs: Sequence[RunResult], path: str, mode: str) -> dict[str, Any]:
@@ -100,11 +128,13 @@ def mode_entry(runs: Sequence[RunResult], path: str, mode: str) -> dict[str, Any
         "nails_read": spread(per_seed(runs, "nails_read")).as_dict(),
         "nails_missed": spread(per_seed(runs, "nails_missed")).as_dict(),
         "completed": all(bool(r.figures["completed"]) for r in runs),
+        "stops": stops(runs),
     }
     if path in PAPER_CM:
         entry["paper_cm"] = {"x": PAPER_CM[path][mode][0], "y": PAPER_CM[path][mode][1]}
-    entry["lap1_x_dev_cm"] = spread(first_lap(runs, "mean_abs_x_dev_m")).scaled(100.0).as_dict()
-    entry["lap1_y_dev_cm"] = spread(first_lap(runs, "mean_abs_y_dev_m")).scaled(100.0).as_dict()
+    closed = is_closed(path)
+    for axis, key in AXES:
+        entry[f"lap1_{axis}_dev_cm"] = spread(first_lap(runs, key, closed)).scaled(100.0).as_dict()
     entry["per_lap"] = per_lap(runs)
     if runs and "measured_mean_abs_x_dev_m" in runs[0].figures:
         for axis, _ in AXES:
@@ -140,10 +170,14 @@ def reduction(
     """The improved mode's reduction against the conventional, per axis (of the first lap with
     ``lap1``, else of the whole run)."""
     result: dict[str, Any] = {}
-    pick = first_lap if lap1 else per_seed
+    closed = is_closed(path)
     for axis, key in AXES:
-        a = pick(improved, key)
-        b = pick(conventional, key)
+        if lap1:
+            a = first_lap(improved, key, closed)
+            b = first_lap(conventional, key, closed)
+        else:
+            a = per_seed(improved, key)
+            b = per_seed(conventional, key)
         result[axis] = {
             "of_means_percent": reduction_percent(spread(a).mean, spread(b).mean),
             "paired_percent": spread(paired_reductions(a, b)).as_dict(),
@@ -194,6 +228,8 @@ def _mean(d: dict[str, Any]) -> str:
 
 def _reduction_text(red: dict[str, Any], axis: str) -> str:
     paired = Spread(**red[axis]["paired_percent"])
+    if not math.isfinite(red[axis]["of_means_percent"]):
+        return "n/a"
     text = f"{red[axis]['of_means_percent']:.0f} %"
     if paired.n > 1:
         text += f" (per seed {paired.mean:.0f} ± {paired.std:.0f} %)"
@@ -329,15 +365,69 @@ def _instrument_rows(summary: dict[str, Any]) -> list[list[str]]:
     return rows
 
 
+def stop_note(path: str, label: str, e: dict[str, Any]) -> str | None:
+    """A line on the runs that stopped with the alarm raised or ran out of time, if any."""
+    stop = e["stops"]
+    n = e["x_dev_cm"]["n"]
+    stopped = stop["stopped_by_alarm_seeds"]
+    others = [seed for seed in stop["incomplete_seeds"] if seed not in stopped]
+    if not stopped and not others:
+        return None
+    parts = []
+    if stopped:
+        at = stop["stopped_at_s"]
+        when = (
+            f"t = {at['min']:.1f}–{at['max']:.1f} s" if at["n"] > 1 else f"t = {at['mean']:.1f} s"
+        )
+        parts.append(
+            f"{len(stopped)} of {n} seeds lost the line and stopped with the alarm raised "
+            f"({when}; seeds {_seed_list(stopped)})"
+        )
+    if others:
+        parts.append(f"{len(others)} ran out of time (seeds {_seed_list(others)})")
+    laps = stop["laps_completed"]
+    return (
+        f"{path}, {label}: {'; '.join(parts)}; laps completed {laps['mean']:.1f} on average; "
+        f"{stop['silent_losses']} silent losses"
+    )
+
+
+def _seed_list(seeds: Sequence[int], most: int = 12) -> str:
+    shown = ", ".join(str(seed) for seed in seeds[:most])
+    return shown + (f" and {len(seeds) - most} more" if len(seeds) > most else "")
+
+
+def stop_notes(summary: dict[str, Any]) -> list[str]:
+    return [
+        line
+        for path, entry in summary.items()
+        for label, e in _systems(entry)
+        if (line := stop_note(path, label, e)) is not None
+    ]
+
+
 def verdicts(summary: dict[str, Any], budget: str) -> list[str]:
     """The targets, each met or not, with its numbers (first lap, as the paper measured)."""
     lines = []
     for path, entry in summary.items():
         for profile, block in entry["profiles"].items():
+            lap1 = block["improved"]["lap1_x_dev_cm"]["n"]
+            seeds = block["improved"]["x_dev_cm"]["n"]
+            if lap1 == 0:
+                lines.append(
+                    verdict(
+                        False,
+                        f"{path}, {profile} profile ({budget} budget): no seed finished its "
+                        "first lap (stopped with the alarm raised: see the note on stops)",
+                    )
+                )
+                continue
             red = block["lap1_reduction"]
             values = (red["x"]["of_means_percent"], red["y"]["of_means_percent"])
             text = f"{path}, {profile} profile ({budget} budget): first lap {values[0]:.0f} % (x) "
             text += f"and {values[1]:.0f} % (y) below the conventional mode"
+            if lap1 < seeds:
+                text += f" (the {lap1} of {seeds} seeds whose first lap ended)"
             if profile == "paper":
                 low, high = PAPER_REDUCTION_PERCENT
                 ok = all(low <= v <= high for v in values)
@@ -488,6 +578,14 @@ def run(ctx: Context) -> Section:
     if instrument_rows:
         console += [instrument_note, text_table(INSTRUMENT_HEADER, instrument_rows), ""]
         md += [instrument_note, "", markdown_table(INSTRUMENT_HEADER, instrument_rows), ""]
+    notes = stop_notes(summary)
+    if notes:
+        stop_text = (
+            "Runs that did not drive all their laps (their lap-1 figure is left out: a part of "
+            "a lap is not a lap's; the whole-run figures are up to the stop):"
+        )
+        console += [stop_text, *[f"  {line}" for line in notes], ""]
+        md += [stop_text, "", *[f"- {line}" for line in notes], ""]
     console += lines
     md += [*[f"- {line}" for line in lines], "", *[f"![{name}]({name})" for name in figure_files]]
     write_text(ctx.out / "table3.md", "\n".join(md))
