@@ -15,6 +15,7 @@ the paper (H = [1, 0], its second state unused).
 from typing import Any
 
 from experiments import figures
+from experiments.drive import X_DEV, Y_DEV
 from experiments.output import (
     Context,
     Section,
@@ -88,8 +89,8 @@ def summarise(
             entry[name] = {
                 axis: spread([r.figures[key] * 100.0 for r in runs]).as_dict()
                 for axis, key in (
-                    ("x_dev_cm", "mean_abs_x_dev_m"),
-                    ("y_dev_cm", "mean_abs_y_dev_m"),
+                    ("x_dev_cm", X_DEV),
+                    ("y_dev_cm", Y_DEV),
                 )
             }
             entry[name]["heading_rms_deg"] = spread(

@@ -21,7 +21,7 @@ import math
 from typing import Any
 
 from experiments import figures
-from experiments.drive import RunResult
+from experiments.drive import X_DEV, Y_DEV, RunResult
 from experiments.output import (
     Context,
     Section,
@@ -84,15 +84,15 @@ def variants(base: TwinConfig) -> dict[str, TwinConfig]:
 
 
 def _deviation(runs: list[RunResult]) -> dict[str, Any]:
-    x = [100.0 * float(r.figures["mean_abs_x_dev_m"]) for r in runs]
-    y = [100.0 * float(r.figures["mean_abs_y_dev_m"]) for r in runs]
+    x = [100.0 * float(r.figures[X_DEV]) for r in runs]
+    y = [100.0 * float(r.figures[Y_DEV]) for r in runs]
     both = [(a + b) / 2.0 for a, b in zip(x, y, strict=True)]
     return {
         "x_dev_cm": spread(x).as_dict(),
         "y_dev_cm": spread(y).as_dict(),
         "mean_dev_cm": spread(both).as_dict(),
         "seeds_that_lost_the_line": [
-            r.seed for r in runs if int(r.figures["nails_unused_in_row_max"]) >= 3
+            r.seed for r in runs if int(r.figures["nails_without_fix_in_row_max"]) >= 3
         ],
     }
 

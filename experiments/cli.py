@@ -92,6 +92,7 @@ LAPS_BY_DEFAULT = {
     "all": None,
 }
 USES_INSTRUMENT = {"table3", "all"}
+USES_SWITCH_TIMES = {"midrun"}
 PROFILE_CHOICES = (*PROFILE_NAMES, "both")
 
 HELP = {
@@ -305,6 +306,16 @@ def build_parser() -> argparse.ArgumentParser:
         help="the deviation a run may have, cm: the share of runs over it is reported "
         f"(default {montecarlo.DEFAULT_TOLERANCE_CM:g})",
     )
+    switch_times = argparse.ArgumentParser(add_help=False)
+    switch_times.add_argument(
+        "--switch-times",
+        type=_float_list,
+        default=None,
+        metavar="LIST",
+        help="when the nail correction is switched on, s after the start (default "
+        + ",".join(f"{t:g}" for t in midrun.SWITCH_TIMES_S)
+        + ")",
+    )
     sub = parser.add_subparsers(dest="experiment", metavar="EXPERIMENT", required=True)
     for name, text in HELP.items():
         parents = [_common_options(SEEDS_BY_DEFAULT.get(name, DEFAULT_SEEDS))]
@@ -320,6 +331,8 @@ def build_parser() -> argparse.ArgumentParser:
             parents.append(_laps_option(LAPS_BY_DEFAULT[name]))
         if name in USES_INSTRUMENT:
             parents.append(instrument)
+        if name in USES_SWITCH_TIMES:
+            parents.append(switch_times)
         sub.add_parser(name, parents=parents, help=text, description=text)
     return parser
 
@@ -387,6 +400,8 @@ def _command_line(args: argparse.Namespace) -> str:
         parts.append(f"--laps {args.laps}")
     if args.experiment in USES_INSTRUMENT and args.instrument_cm:
         parts.append(f"--instrument-cm {args.instrument_cm:g}")
+    if args.experiment in USES_SWITCH_TIMES and args.switch_times:
+        parts.append("--switch-times " + ",".join(f"{v:g}" for v in args.switch_times))
     return " ".join(parts)
 
 
@@ -417,6 +432,12 @@ def main(argv: list[str] | None = None) -> int:
         spacings = tuple(getattr(args, "spacings", ()))
         drifts = tuple(getattr(args, "drifts", ()))
         _check_grid(config, spacings, drifts)
+        for value in getattr(args, "switch_times", None) or ():
+            if not (math.isfinite(value) and 0.0 < value <= midrun.MAX_SWITCH_S):
+                raise UsageError(
+                    f"--switch-times {value:g}: a time after the start, s, in "
+                    f"(0, {midrun.MAX_SWITCH_S:g}]"
+                )
         _check_executor(args)
     except (ConfigFileError, UsageError) as error:
         print(f"agv-twin experiment: error: {error}", file=sys.stderr)
@@ -457,6 +478,7 @@ def main(argv: list[str] | None = None) -> int:
                 laps=getattr(args, "laps", None),
                 profiles=_profiles(getattr(args, "profile", None), config),
                 instrument_sigma_m=getattr(args, "instrument_cm", 0.0) / 100.0,
+                switch_times_s=tuple(getattr(args, "switch_times", None) or ()),
             )
             sections = []
             for name in names:

@@ -10,20 +10,31 @@ over a process pool and put back in order without changing a number.
 Figures, sampled at the guidance rate (the twin's metrics rate):
 
 - the paper's Table 3 metric: mean |x_true − x_ref| and |y_true − y_ref| against the nearest
-  point of the planned path, and the largest offset from it. The nearest point is searched as
-  the twin's own metrics search it (:class:`twin.metrics.PathTracking`: in a window around the
-  last one, so that a vehicle stays on the leg it drives where legs come close), which gives the
-  twin's figures to the last bit, with one difference: where the point found lies further than
+  point of the planned path, and the largest offset from it, twice. ``mean_abs_x_dev_m``,
+  ``mean_abs_y_dev_m`` and ``max_cross_track_m`` are the twin's own metrics
+  (:class:`twin.metrics.PathTracking`), which search the nearest point in a window around the
+  last one, so that a vehicle stays on the leg it drives where legs come close.
+  ``plan_mean_abs_x_dev_m``, ``plan_mean_abs_y_dev_m`` and ``plan_max_offset_m`` search it the
+  same way, with one difference: where the point found lies further than
   :data:`RESEAT_SLACK_M` beyond the nearest point of the whole path, the search is re-seated
-  there (``tracking_reseated`` counts the samples). The twin's window loses its leg when the
-  truth closes a lap some decimetres off the start, as the conventional mode does: its search
-  stays on the closing leg and reads the next leg's driving as an offset of metres;
+  there (``tracking_reseated`` counts the samples); where it holds, they are the twin's figures
+  to the last bit. The twin's window loses its leg when the truth passes a corner or closes a
+  lap some decimetres off the plan, as the conventional mode does: its search stays on the leg
+  it came in on and reads the next leg's driving as an offset of decimetres to metres. The
+  experiments' tables are of the ``plan_`` figures;
 - the navigation error |estimate − truth| (what the navigation system gets wrong, as opposed to
   where the vehicle ends up relative to the plan);
 - heading errors against the truth, each wrapped to (−π, π]: the heading in use, the inertial
   unit's angle alone, the heading filter's output and the encoders' dead reckoning, RMS and max;
-- the nail events by kind (read, clipped, unmatched, missed), and the longest run of nail
-  events in a row none of which corrected the estimate (a vehicle that has lost the line);
+- the nail events by kind (read, ambiguous, clipped, unmatched, missed) and by what the
+  navigation decided (applied, gated, unused). A reading corrects the estimate when it is
+  applied: ``read`` and ``ambiguous`` ones, and ``clipped`` ones too, which the nail navigation
+  weighs as a coarse fix (the nail lies beyond the calibrated range on the side read, up to the
+  bar's capture range), unless the gate rejects them. ``nails_without_fix_in_row_max`` is the
+  longest run of nail events in a row none of which was applied (a vehicle that has lost the
+  line), ``nails_applied`` per lap those that were; ``nails_used`` / ``nails_unused`` and
+  ``nails_unused_in_row_max`` count by kind (read or ambiguous against the rest), as they were
+  first recorded;
 - where the snapshot has them, the nail navigation's line state (``snapshot.line``): changes of
   state, losses, re-acquisitions and stalls;
 - silent losses: the vehicle further from the plan than the sensor bar's capture range (a nail
@@ -75,9 +86,17 @@ RESEAT_CHECK_M = 0.01
 #: with its line state still ``locked`` is a silent loss.
 SILENT_AFTER_SPACINGS = 1.5
 
+#: The figures the experiments' tables are of: the Table 3 metric against the plan, re-seated.
+X_DEV = "plan_mean_abs_x_dev_m"
+Y_DEV = "plan_mean_abs_y_dev_m"
+MAX_OFFSET = "plan_max_offset_m"
+
 NAIL_EVENT_KINDS = ("read", "ambiguous", "clipped", "unmatched", "missed")
-#: The kinds of nail event whose reading corrected the estimate.
-USED_KINDS = ("read", "ambiguous")
+NAIL_DECISIONS = ("applied", "gated", "unused")
+#: The decision of a nail event whose reading corrected the estimate.
+USED_DECISION = "applied"
+#: The kinds of nail event read within the bar's range.
+READ_KINDS = ("read", "ambiguous")
 
 
 @dataclass(frozen=True, slots=True)
@@ -180,7 +199,8 @@ class _Instrument(_Deviation):
 
     def sample(self, x: float, y: float) -> float:
         sigma = self.sigma_m
-        return super().sample(x + sigma * self._draw.next(), y + sigma * self._draw.next())
+        mx = x + sigma * self._draw.next()
+        return super().sample(mx, y + sigma * self._draw.next())
 
 
 class SilentLossWatch:
@@ -232,10 +252,12 @@ class _LapCounter:
     def __init__(self) -> None:
         self.laps: list[dict[str, float | int]] = []
         self._start: dict[str, float] = {"t_s": 0.0, "samples": 0.0, "sx": 0.0, "sy": 0.0}
-        self._start.update({"mx": 0.0, "my": 0.0, "ms": 0.0})
+        self._start.update({"mx": 0.0, "my": 0.0, "ms": 0.0, "px": 0.0, "py": 0.0})
         self.max_cross_track = 0.0
+        self.max_offset = 0.0
         self.used = 0
         self.unused = 0
+        self.applied = 0
         self.missed = 0
         self.line_changes = 0
         self.lost = 0
@@ -249,8 +271,11 @@ class _LapCounter:
         instrument: _Instrument | None,
     ) -> None:
         """The lap ends at this snapshot."""
-        n = float(deviation.samples)
-        sx, sy = deviation.sums
+        metrics = snap.metrics
+        n = float(metrics.samples)
+        sx = metrics.mean_abs_x_dev_m * n
+        sy = metrics.mean_abs_y_dev_m * n
+        px, py = deviation.sums
         start = self._start
         count = max(n - start["samples"], 1.0)
         lap: dict[str, float | int] = {
@@ -259,10 +284,14 @@ class _LapCounter:
             "mean_abs_x_dev_m": (sx - start["sx"]) / count,
             "mean_abs_y_dev_m": (sy - start["sy"]) / count,
             "max_cross_track_m": self.max_cross_track,
+            "plan_mean_abs_x_dev_m": (px - start["px"]) / count,
+            "plan_mean_abs_y_dev_m": (py - start["py"]) / count,
+            "plan_max_offset_m": self.max_offset,
             "end_nav_error_m": nav_error,
             "nails_used": self.used,
             "nails_unused": self.unused,
             "nails_missed": self.missed,
+            "nails_applied": self.applied,
             "line_changes": self.line_changes,
             "line_lost": self.lost,
             "silent_losses": self.silent,
@@ -276,9 +305,10 @@ class _LapCounter:
             lap["measured_mean_abs_y_dev_m"] = (my - start["my"]) / measured
         self.laps.append(lap)
         self._start = {"t_s": snap.t_s, "samples": n, "sx": sx, "sy": sy}
-        self._start.update({"mx": mx, "my": my, "ms": ms})
+        self._start.update({"mx": mx, "my": my, "ms": ms, "px": px, "py": py})
         self.max_cross_track = 0.0
-        self.used = self.unused = self.missed = self.line_changes = self.lost = 0
+        self.max_offset = 0.0
+        self.used = self.unused = self.applied = self.missed = self.line_changes = self.lost = 0
         self.silent = 0
 
 
@@ -316,6 +346,7 @@ def drive(
     columns: list[list[float]] = [[] for _ in range(12)]
     (t_s, tx, ty, ex, ey, prog, xt, tyaw, e_use, e_in, e_f, e_dr) = columns
     counts = dict.fromkeys(NAIL_EVENT_KINDS, 0)
+    decisions = dict.fromkeys(NAIL_DECISIONS, 0)
     reads: list[tuple[float, float]] = []
     completed = False
     steps = 0
@@ -325,6 +356,8 @@ def drive(
     lap = _LapCounter()
     unused_in_row = 0
     worst_unused_in_row = 0
+    without_fix_in_row = 0
+    worst_without_fix_in_row = 0
     line_state = _line_state(snap)
     line = {"changes": 0, "lost": 0, "reacquired": 0, "stalls": 0}
     stalled = _stalled(snap)
@@ -336,8 +369,15 @@ def drive(
         steps += chunk
         for event in snap.nail_events:
             counts[event.kind] = counts.get(event.kind, 0) + 1
-            if event.kind in USED_KINDS:
+            decisions[event.decision] = decisions.get(event.decision, 0) + 1
+            if event.decision == USED_DECISION:
                 reads.append((event.nail_x_m, event.nail_y_m))
+                without_fix_in_row = 0
+                lap.applied += 1
+            else:
+                without_fix_in_row += 1
+                worst_without_fix_in_row = max(worst_without_fix_in_row, without_fix_in_row)
+            if event.kind in READ_KINDS:
                 unused_in_row = 0
                 lap.used += 1
             else:
@@ -369,7 +409,8 @@ def drive(
         if instrument is not None:
             instrument.sample(true_pose.x_m, true_pose.y_m)
         offset = abs(cross_track)
-        lap.max_cross_track = max(lap.max_cross_track, offset)
+        lap.max_cross_track = max(lap.max_cross_track, abs(snap.cross_track_m))
+        lap.max_offset = max(lap.max_offset, offset)
         if state in time_in:
             time_in[state] += chunk * config.rates.base_dt_s
         if silent.sample(snap.t_s, state, offset):
@@ -408,9 +449,12 @@ def drive(
         "duration_s": float(a_t[-1]) if a_t.size else 0.0,
         "samples": int(metrics.samples),
         "distance_m": float(metrics.distance_m),
-        "mean_abs_x_dev_m": deviation.mean()[0],
-        "mean_abs_y_dev_m": deviation.mean()[1],
-        "max_cross_track_m": deviation.max_offset,
+        "mean_abs_x_dev_m": float(metrics.mean_abs_x_dev_m),
+        "mean_abs_y_dev_m": float(metrics.mean_abs_y_dev_m),
+        "max_cross_track_m": float(metrics.max_cross_track_m),
+        "plan_mean_abs_x_dev_m": deviation.mean()[0],
+        "plan_mean_abs_y_dev_m": deviation.mean()[1],
+        "plan_max_offset_m": deviation.max_offset,
         "mean_nav_error_m": float(np.mean(nav_error)) if nav_error.size else math.nan,
         "max_nav_error_m": float(np.max(nav_error)) if nav_error.size else math.nan,
         "end_nav_error_m": float(nav_error[-1]) if nav_error.size else math.nan,
@@ -425,10 +469,14 @@ def drive(
     }
     for kind in NAIL_EVENT_KINDS:
         figures[f"nails_{kind}"] = counts[kind]
-    # "Read" counts every reading that was used, near the bar's reach or not.
+    for decision in NAIL_DECISIONS:
+        figures[f"nails_{decision}"] = decisions[decision]
+    # "Read" counts the readings within the bar's range (read or ambiguous), applied or gated;
+    # "applied" those that corrected the estimate, whatever their kind.
     figures["nails_read"] = counts["read"] + counts["ambiguous"]
     figures["laps"] = len(lap.laps)
     figures["nails_unused_in_row_max"] = worst_unused_in_row
+    figures["nails_without_fix_in_row_max"] = worst_without_fix_in_row
     if line_state is not None:
         figures["line_changes"] = line["changes"]
         figures["line_lost"] = line["lost"]

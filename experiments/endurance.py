@@ -16,13 +16,20 @@ not correct the estimate, the lap's duration. Per run: the longest run of such e
 (three or more: the vehicle has left the bar's reach and nothing brings it back, as in
 :mod:`experiments.heading`), laps that took more than twice the median lap (the vehicle stalled
 or crawled), and, where the snapshot has the nail navigation's line state (``snapshot.line``),
-its changes, losses, re-acquisitions and stalls.
+its changes, losses, re-acquisitions, the stalls the twin reports, the runs stopped with the
+alarm raised and the silent losses (:mod:`experiments.drive`).
+
+The targets (issue 11), for the improved mode of both profiles on the trapezoid and the waypoint
+loop (the curve there and back is reported beside them): no stall and no silent loss, and the
+largest offset from the plan at any sample of any seed within :data:`MAX_OFFSET_CM` (5 cm for
+``extended``, 10 cm for ``paper``). A run stopped with the alarm raised is not silent, but it is
+a stall: the twin reports a vehicle that makes no progress as stalled, whatever the reason.
 """
 
 from typing import Any
 
 from experiments import figures
-from experiments.drive import RunResult
+from experiments.drive import MAX_OFFSET, X_DEV, Y_DEV, RunResult
 from experiments.output import (
     Context,
     Section,
@@ -30,6 +37,7 @@ from experiments.output import (
     run_variants,
     seeds_note,
     text_table,
+    verdict,
     write_json,
     write_text,
 )
@@ -59,6 +67,10 @@ WAYPOINT_LOOP: tuple[tuple[float, float], ...] = (
 )
 
 PATH_NAMES = ("trapezoid", "curve there and back", "waypoint loop")
+#: The paths the targets are judged on.
+TARGET_PATHS = ("trapezoid", "waypoint loop")
+#: The largest offset from the plan each profile's improved mode may have at any sample, cm.
+MAX_OFFSET_CM = {"extended": 5.0, "paper": 10.0}
 
 
 def path_configs(base: TwinConfig) -> dict[str, TwinConfig]:
@@ -109,30 +121,72 @@ def run_summary(runs: list[RunResult]) -> dict[str, Any]:
             stalls.append(sum(d > STALL_FACTOR * median for d in laps))
         else:
             stalls.append(0)
-    unused_in_row = [int(r.figures["nails_unused_in_row_max"]) for r in runs]
+    without_fix = [int(r.figures["nails_without_fix_in_row_max"]) for r in runs]
     entry: dict[str, Any] = {
         "per_lap": per_lap(runs),
         "laps_completed": spread([float(r.figures["laps"]) for r in runs]).as_dict(),
-        "x_dev_cm": spread([100.0 * float(r.figures["mean_abs_x_dev_m"]) for r in runs]).as_dict(),
-        "y_dev_cm": spread([100.0 * float(r.figures["mean_abs_y_dev_m"]) for r in runs]).as_dict(),
+        "x_dev_cm": spread([100.0 * float(r.figures[X_DEV]) for r in runs]).as_dict(),
+        "y_dev_cm": spread([100.0 * float(r.figures[Y_DEV]) for r in runs]).as_dict(),
         "max_cross_track_cm": spread(
-            [100.0 * float(r.figures["max_cross_track_m"]) for r in runs]
+            [100.0 * float(r.figures[MAX_OFFSET]) for r in runs]
         ).as_dict(),
         "nails_unused": spread(
             [float(sum(lap["nails_unused"] for lap in r.laps)) for r in runs]
         ).as_dict(),
-        "nails_unused_in_row_max": spread([float(v) for v in unused_in_row]).as_dict(),
+        "nails_without_fix_in_row_max": spread([float(v) for v in without_fix]).as_dict(),
         "seeds_that_lost_the_line": [
-            r.seed for r, v in zip(runs, unused_in_row, strict=True) if v >= LOST_AFTER_UNUSED
+            r.seed for r, v in zip(runs, without_fix, strict=True) if v >= LOST_AFTER_UNUSED
         ],
         "slow_laps": sum(stalls),
         "seeds_with_slow_laps": [r.seed for r, n in zip(runs, stalls, strict=True) if n],
     }
-    for key in ("line_changes", "line_lost", "line_reacquired", "stalls"):
+    for key in ("line_changes", "line_lost", "line_reacquired", "stalls", "silent_losses"):
         if runs and key in runs[0].figures:
             entry[key] = sum(int(r.figures[key]) for r in runs)
     entry["line_state_reported"] = bool(runs) and "line_changes" in runs[0].figures
+    if entry["line_state_reported"]:
+        entry["seeds_stopped_by_alarm"] = [
+            r.seed for r in runs if r.figures.get("stopped_by_alarm")
+        ]
+        entry["seeds_with_stalls"] = [r.seed for r in runs if r.figures.get("stalls")]
+        entry["seeds_with_silent_losses"] = [r.seed for r in runs if r.figures.get("silent_losses")]
+        entry["seeds_that_lost_the_line_reported"] = [
+            r.seed for r in runs if r.figures.get("line_lost")
+        ]
+        entry["time_lost_s"] = spread([float(r.figures["time_lost_s"]) for r in runs]).as_dict()
+        entry["longest_beyond_capture_locked_s"] = max(
+            (float(r.figures["longest_beyond_capture_locked_s"]) for r in runs), default=0.0
+        )
+    entry["incomplete_seeds"] = [r.seed for r in runs if not r.figures["completed"]]
+    entry["tracking_reseated"] = sum(int(r.figures.get("tracking_reseated", 0)) for r in runs)
     return entry
+
+
+def targets(summary: dict[str, Any], profiles: tuple[str, ...]) -> list[str]:
+    """The issue's targets on the paths they are judged on, met or not, with the numbers."""
+    lines = []
+    for profile in profiles:
+        system = improved_label(profile)
+        limit = MAX_OFFSET_CM.get(profile, MAX_OFFSET_CM["extended"])
+        for path in TARGET_PATHS:
+            e = summary.get(path, {}).get(system)
+            if e is None:
+                continue
+            worst = e["max_cross_track_cm"]["max"]
+            n = e["x_dev_cm"]["n"]
+            stalls = e.get("stalls", 0)
+            silent = e.get("silent_losses", 0)
+            stopped = e.get("seeds_stopped_by_alarm", [])
+            laps = e["laps_completed"]
+            text = (
+                f"{path}, {system}: {stalls} stalls, {silent} silent losses, largest offset "
+                f"{worst:.2f} cm at any sample of {n} seeds (target 0, 0 and ≤ {limit:g} cm); "
+                f"laps completed {laps['mean']:.1f} on average"
+            )
+            if stopped:
+                text += f", {len(stopped)} seeds stopped with the alarm raised"
+            lines.append(verdict(stalls == 0 and silent == 0 and worst <= limit, text))
+    return lines
 
 
 HEADER = [
@@ -144,7 +198,8 @@ HEADER = [
     "max offset, cm",
     "lost the line (seeds)",
     "slow laps",
-    "line changes / losses / re-acquired / stalls",
+    "line changes / losses / re-acquired / stalls / silent",
+    "stopped by the alarm (seeds)",
 ]
 
 
@@ -153,16 +208,28 @@ def _rows(summary: dict[str, Any]) -> list[list[str]]:
     for path, by_system in summary.items():
         for system, e in by_system.items():
             laps = e["per_lap"]
-            first = f"{laps[0]['x_dev_cm']['mean']:.2f} / {laps[0]['y_dev_cm']['mean']:.2f}"
-            last = f"{laps[-1]['x_dev_cm']['mean']:.2f} / {laps[-1]['y_dev_cm']['mean']:.2f}"
-            if laps[-1]["seeds"] < laps[0]["seeds"]:
-                last += f" ({laps[-1]['seeds']} seeds)"
+            first = last = "no lap completed"
+            if laps:
+                first = f"{laps[0]['x_dev_cm']['mean']:.2f} / {laps[0]['y_dev_cm']['mean']:.2f}"
+                last = f"{laps[-1]['x_dev_cm']['mean']:.2f} / {laps[-1]['y_dev_cm']['mean']:.2f}"
+                if laps[0]["seeds"] < e["x_dev_cm"]["n"]:
+                    first += f" ({laps[0]['seeds']} of {e['x_dev_cm']['n']} seeds)"
+                if laps[-1]["seeds"] < laps[0]["seeds"] or len(laps) > 1:
+                    last += f" (lap {len(laps)}, {laps[-1]['seeds']} of {e['x_dev_cm']['n']} seeds)"
             line = "not reported"
+            stopped = "–"
             if e["line_state_reported"]:
                 line = " / ".join(
                     str(e.get(key, "–"))
-                    for key in ("line_changes", "line_lost", "line_reacquired", "stalls")
+                    for key in (
+                        "line_changes",
+                        "line_lost",
+                        "line_reacquired",
+                        "stalls",
+                        "silent_losses",
+                    )
                 )
+                stopped = str(len(e["seeds_stopped_by_alarm"]))
             lost = e["seeds_that_lost_the_line"]
             rows.append(
                 [
@@ -175,9 +242,18 @@ def _rows(summary: dict[str, Any]) -> list[list[str]]:
                     f"{len(lost)} of {e['x_dev_cm']['n']}",
                     str(e["slow_laps"]),
                     line,
+                    stopped,
                 ]
             )
     return rows
+
+
+def _labelled(by_system: dict[str, Any]) -> dict[str, Any]:
+    """Each system's per-lap rows for a figure, a system without a completed lap so labelled."""
+    return {
+        system if e["per_lap"] else f"{system} (no lap completed)": e["per_lap"]
+        for system, e in by_system.items()
+    }
 
 
 def run(ctx: Context) -> Section:
@@ -213,10 +289,18 @@ def run(ctx: Context) -> Section:
         figures.per_lap(
             ctx.out / name,
             f"{path}: mean deviation lap by lap, {laps} laps (mean and 95 % CI over seeds)",
-            {system: e["per_lap"] for system, e in by_system.items()},
+            _labelled(by_system),
             log=True,
         )
         figure_files.append(name)
+    offsets = "endurance_max_offset.png"
+    figures.per_lap_max_offset(
+        ctx.out / offsets,
+        f"largest offset from the plan lap by lap, {laps} laps ({seeds_note(ctx.seeds)})",
+        {path: _labelled(by_system) for path, by_system in summary.items()},
+        {improved_label(p): MAX_OFFSET_CM.get(p, MAX_OFFSET_CM["extended"]) for p in ctx.profiles},
+    )
+    figure_files.append(offsets)
 
     reported = any(e["line_state_reported"] for s in summary.values() for e in s.values())
     note = (
@@ -232,12 +316,21 @@ def run(ctx: Context) -> Section:
         "are means over seeds of each lap's (or the run's) mean deviation"
     )
     rows = _rows(summary)
+    verdicts = targets(summary, ctx.profiles)
     lines = [
-        f"{path}, {system}: lost the line on {len(e['seeds_that_lost_the_line'])} of "
-        f"{e['x_dev_cm']['n']} seeds"
-        for path, by_system in summary.items()
-        for system, e in by_system.items()
-        if system != "conventional"
+        *verdicts,
+        *[
+            f"{path}, {system}: {len(e['seeds_that_lost_the_line'])} of {e['x_dev_cm']['n']} "
+            f"seeds passed {LOST_AFTER_UNUSED} or more nails in a row without a fix"
+            + (
+                f"; the line state said lost on {len(e['seeds_that_lost_the_line_reported'])}"
+                if e["line_state_reported"]
+                else ""
+            )
+            for path, by_system in summary.items()
+            for system, e in by_system.items()
+            if system != "conventional"
+        ],
     ]
     console = "\n".join([f"Endurance: {caption}", text_table(HEADER, rows), "", note, *lines])
     md = "\n".join(
@@ -254,4 +347,4 @@ def run(ctx: Context) -> Section:
         ]
     )
     write_text(ctx.out / "endurance.md", md)
-    return Section("endurance", "Endurance", console, md, figure_files, [])
+    return Section("endurance", "Endurance", console, md, figure_files, verdicts)

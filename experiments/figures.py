@@ -588,3 +588,35 @@ def step_outcomes(
     ax.grid(True, axis="y", alpha=0.3)
     ax.legend(fontsize=7, loc="upper left")
     _save(fig, file)
+
+
+def per_lap_max_offset(
+    file: Path,
+    title: str,
+    paths: Mapping[str, Mapping[str, Sequence[Mapping[str, Any]]]],
+    limits: Mapping[str, float],
+) -> None:
+    """The largest offset from the plan in each lap, the worst seed's, one panel per path and a
+    line per system, with each system's limit dashed.
+
+    ``paths``: path → system → the per-lap rows of a summary (``lap``, ``max_cross_track_cm``
+    as a spread); ``limits``: system → its limit, cm.
+    """
+    fig, axes = _subplots((5.0 * len(paths), 4.0), 1, len(paths), squeeze=False, sharey=True)
+    for ax, (path, systems) in zip(axes[0], paths.items(), strict=True):
+        for index, (label, rows) in enumerate(systems.items()):
+            laps = np.asarray([row["lap"] for row in rows], dtype=float)
+            worst = np.asarray([row["max_cross_track_cm"]["max"] for row in rows], dtype=float)
+            c = colour(label, index)
+            ax.plot(laps, worst, "o-", ms=2.5, lw=1.1, color=c, label=label)
+            if label in limits:
+                ax.axhline(limits[label], color=c, lw=0.9, ls="--", label=f"limit, {label}")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.set_yscale("log")
+        ax.set_xlabel("lap")
+        ax.set_title(path)
+        ax.grid(True, alpha=0.3)
+    axes[0, 0].set_ylabel("largest offset from the plan in the lap, worst seed, cm")
+    axes[0, 0].legend(fontsize=7)
+    fig.suptitle(title)
+    _save(fig, file)

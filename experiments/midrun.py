@@ -3,7 +3,7 @@ and a gyro drift the navigation did not expect, injected at once.
 
 **Switched on mid-run.** What an operator does after a reset: the vehicle starts in the
 conventional mode on the trapezoid and is switched to the improved mode (of each profile) at
-each of :data:`SWITCH_TIMES_S`. The switch opens a fresh fix window from the estimate as it is
+each of :data:`SWITCH_TIMES_S` (or the command's ``--switch-times``). The switch opens a fresh fix window from the estimate as it is
 (:meth:`twin.Twin.set_mode`); the question is whether the first nails take the vehicle back to
 the line. A switch counts against the target only while the vehicle is still within the sensor
 bar's reach of the line (the bar's calibrated range, the table's ±28–30 mm): a vehicle further
@@ -48,6 +48,8 @@ from twin import GyroDrift, ModeConfig, Snapshot, Twin, TwinConfig
 
 #: When the improved mode is switched on, s after the start.
 SWITCH_TIMES_S = (1.0, 3.0, 6.0, 10.0, 15.0, 20.0)
+#: The latest switch the command takes, s (the conventional mode is metres off by then).
+MAX_SWITCH_S = 600.0
 #: The target: the largest offset from the plan over the lap from the first fix, m.
 SWITCH_TARGET_M = 0.05
 #: A run with no fix this long after the switch is given up, s.
@@ -287,11 +289,10 @@ def run(ctx: Context) -> Section:
         )
         for profile in ctx.profiles
     }
-    calls = [
-        (configs[p], seed, t) for p in ctx.profiles for t in SWITCH_TIMES_S for seed in ctx.seeds
-    ]
+    times = ctx.switch_times_s or SWITCH_TIMES_S
+    calls = [(configs[p], seed, t) for p in ctx.profiles for t in times for seed in ctx.seeds]
     results = ctx.runner.map(switch_on, calls, "midrun switch")
-    per = len(SWITCH_TIMES_S) * len(ctx.seeds)
+    per = len(times) * len(ctx.seeds)
     switches = {p: results[i * per : (i + 1) * per] for i, p in enumerate(ctx.profiles)}
     step_calls = [(configs[p], seed) for p in ctx.profiles for seed in ctx.seeds]
     step_results = ctx.runner.map(drift_step, step_calls, "midrun drift step")
@@ -305,7 +306,7 @@ def run(ctx: Context) -> Section:
     data = ctx.meta("midrun")
     data["path"] = PATH
     data["profiles"] = list(ctx.profiles)
-    data["switch_times_s"] = list(SWITCH_TIMES_S)
+    data["switch_times_s"] = list(times)
     data["switch_target_cm"] = _cm(SWITCH_TARGET_M)
     data["drift_step"] = {"at_s": STEP_AT_S, "bias_dps": STEP_DPS, "run_after_s": STEP_RUN_S}
     data["summary"] = summary
@@ -433,7 +434,7 @@ def run(ctx: Context) -> Section:
         )
     caption = (
         f"{PATH}, {ctx.config.budget} budget, {seeds_note(ctx.seeds)}; switched from the "
-        f"conventional to the improved mode at {', '.join(f'{t:g}' for t in SWITCH_TIMES_S)} s; "
+        f"conventional to the improved mode at {', '.join(f'{t:g}' for t in times)} s; "
         "mean [95 % CI], max over the runs"
     )
     step_caption = (

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from experiments import figures
-from experiments.drive import RunResult
+from experiments.drive import MAX_OFFSET, X_DEV, Y_DEV, RunResult
 from experiments.output import (
     Context,
     Section,
@@ -57,9 +57,9 @@ DEFAULT_TOLERANCE_CM = 2.0
 #: (name in the JSON, run figure in m, label): the per-run deviations whose distributions are
 #: reported; the last is the one a tolerance on the floor is about.
 FIGURES = (
-    ("x_dev_cm", "mean_abs_x_dev_m", "mean |x − x_ref|"),
-    ("y_dev_cm", "mean_abs_y_dev_m", "mean |y − y_ref|"),
-    ("max_cross_track_cm", "max_cross_track_m", "max cross-track offset"),
+    ("x_dev_cm", X_DEV, "mean |x − x_ref|"),
+    ("y_dev_cm", Y_DEV, "mean |y − y_ref|"),
+    ("max_cross_track_cm", MAX_OFFSET, "max cross-track offset"),
 )
 HEADLINE = "max_cross_track_cm"
 MIN_BINS, MAX_BINS = 5, 50

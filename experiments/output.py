@@ -40,6 +40,8 @@ class Context:
     profiles: tuple[str, ...] = ("extended",)
     #: The error of the instrument the Table 3 metric is also measured with, m (0: none).
     instrument_sigma_m: float = 0.0
+    #: When the midrun study switches the nail correction on, s (empty: its own default).
+    switch_times_s: tuple[float, ...] = ()
 
     def meta(self, experiment: str) -> dict[str, Any]:
         """The header of an experiment's JSON: what was run, on what configuration."""

@@ -16,6 +16,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from experiments import figures
+from experiments.drive import MAX_OFFSET, X_DEV, Y_DEV
 from experiments.output import (
     Context,
     Section,
@@ -30,7 +31,7 @@ from experiments.stats import Spread, format_spread, spread
 from experiments.table3 import on_path
 from twin import GyroDrift, ModeConfig, TwinConfig
 
-AXES = (("x", "mean_abs_x_dev_m"), ("y", "mean_abs_y_dev_m"))
+AXES = (("x", X_DEV), ("y", Y_DEV))
 
 
 def spacing_config(base: TwinConfig, spacing_m: float) -> TwinConfig:
@@ -72,9 +73,7 @@ def _point(runs: Sequence[Any]) -> dict[str, Any]:
         f"{axis}_dev_cm": spread([r.figures[key] * 100.0 for r in runs]).as_dict()
         for axis, key in AXES
     }
-    point["max_cross_track_cm"] = spread(
-        [r.figures["max_cross_track_m"] * 100.0 for r in runs]
-    ).as_dict()
+    point["max_cross_track_cm"] = spread([r.figures[MAX_OFFSET] * 100.0 for r in runs]).as_dict()
     point["nails_read"] = spread([r.figures["nails_read"] for r in runs]).as_dict()
     point["nails_missed"] = spread([r.figures["nails_missed"] for r in runs]).as_dict()
     point["completed"] = all(bool(r.figures["completed"]) for r in runs)

@@ -24,7 +24,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from experiments import figures
-from experiments.drive import RunResult
+from experiments.drive import MAX_OFFSET, X_DEV, Y_DEV, RunResult
 from experiments.output import (
     Context,
     Section,
@@ -63,7 +63,7 @@ PAPER_REDUCTION_PERCENT = (40.0, 60.0)
 #: The extended profile's target: at least this reduction.
 EXTENDED_REDUCTION_PERCENT = 60.0
 
-AXES = (("x", "mean_abs_x_dev_m"), ("y", "mean_abs_y_dev_m"))
+AXES = (("x", X_DEV), ("y", Y_DEV))
 DEG = 57.29577951308232
 
 
@@ -119,9 +119,9 @@ def stops(runs: Sequence[RunResult]) -> dict[str, Any]:
 def mode_entry(runs: Sequence[RunResult], path: str, mode: str) -> dict[str, Any]:
     """One system's spreads over seeds (cm, °), of the whole run, lap 1 and lap by lap."""
     entry: dict[str, Any] = {
-        "x_dev_cm": spread(per_seed(runs, "mean_abs_x_dev_m")).scaled(100.0).as_dict(),
-        "y_dev_cm": spread(per_seed(runs, "mean_abs_y_dev_m")).scaled(100.0).as_dict(),
-        "max_cross_track_cm": spread(per_seed(runs, "max_cross_track_m")).scaled(100.0).as_dict(),
+        "x_dev_cm": spread(per_seed(runs, X_DEV)).scaled(100.0).as_dict(),
+        "y_dev_cm": spread(per_seed(runs, Y_DEV)).scaled(100.0).as_dict(),
+        "max_cross_track_cm": spread(per_seed(runs, MAX_OFFSET)).scaled(100.0).as_dict(),
         "mean_nav_error_cm": spread(per_seed(runs, "mean_nav_error_m")).scaled(100.0).as_dict(),
         "end_nav_error_cm": spread(per_seed(runs, "end_nav_error_m")).scaled(100.0).as_dict(),
         "heading_rms_deg": spread(per_seed(runs, "heading_rms_error_rad")).scaled(DEG).as_dict(),
@@ -153,10 +153,10 @@ def per_lap(runs: Sequence[RunResult]) -> list[dict[str, Any]]:
             {
                 "lap": index + 1,
                 "seeds": len(done),
-                "x_dev_cm": spread([100.0 * float(d["mean_abs_x_dev_m"]) for d in done]).as_dict(),
-                "y_dev_cm": spread([100.0 * float(d["mean_abs_y_dev_m"]) for d in done]).as_dict(),
+                "x_dev_cm": spread([100.0 * float(d[X_DEV]) for d in done]).as_dict(),
+                "y_dev_cm": spread([100.0 * float(d[Y_DEV]) for d in done]).as_dict(),
                 "max_cross_track_cm": spread(
-                    [100.0 * float(d["max_cross_track_m"]) for d in done]
+                    [100.0 * float(d[MAX_OFFSET]) for d in done]
                 ).as_dict(),
                 "nails_unused": spread([float(d["nails_unused"]) for d in done]).as_dict(),
             }
@@ -414,13 +414,27 @@ def verdicts(summary: dict[str, Any], budget: str) -> list[str]:
             lap1 = block["improved"]["lap1_x_dev_cm"]["n"]
             seeds = block["improved"]["x_dev_cm"]["n"]
             if lap1 == 0:
-                lines.append(
-                    verdict(
-                        False,
-                        f"{path}, {profile} profile ({budget} budget): no seed finished its "
-                        "first lap (stopped with the alarm raised: see the note on stops)",
-                    )
+                none = (
+                    f"{path}, {profile} profile ({budget} budget): no seed finished its first "
+                    "lap (stopped with the alarm raised: see the note on stops)"
                 )
+                if profile == "paper":
+                    low, high = PAPER_REDUCTION_PERCENT
+                    lines.append(
+                        verdict(False, f"{none}; target {low:.0f}–{high:.0f} %, paper ≈ 50 %")
+                    )
+                    if path in PAPER_CM:
+                        lines.append(
+                            verdict(
+                                False,
+                                f"{none}: no cell to compare (target: every cell within "
+                                f"×{PAPER_FACTOR:g})",
+                            )
+                        )
+                else:
+                    lines.append(
+                        verdict(False, f"{none}; target ≥ {EXTENDED_REDUCTION_PERCENT:.0f} %")
+                    )
                 continue
             red = block["lap1_reduction"]
             values = (red["x"]["of_means_percent"], red["y"]["of_means_percent"])

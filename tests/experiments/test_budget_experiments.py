@@ -64,8 +64,18 @@ def test_table3_drives_laps_for_each_profile(table3_laps: Path) -> None:
         "paper",
     ]
     for run in runs:
+        if run["mode"] == "improved" and run["profile"] == "paper":
+            # The paper's method loses the line after the first corner and stops with the alarm
+            # raised (docs/reproduction.md): the run ends there, its lap unfinished.
+            assert run["stopped_by_alarm"] and not run["completed"]
+            assert run["line_lost"] >= 1 and run["silent_losses"] == 0
+            assert run["laps"] == len(run["per_lap"]) < 2
+            continue
         assert run["laps"] == 2 and len(run["per_lap"]) == 2
         assert [lap["lap"] for lap in run["per_lap"]] == [1, 2]
+    # A lap that never ended has no lap-1 figure.
+    paper = entry["profiles"]["paper"]["improved"]
+    assert paper["lap1_x_dev_cm"]["n"] == 0 and paper["stops"]["stopped_by_alarm_seeds"] == [0, 1]
     for system in (entry["conventional"], entry["profiles"]["extended"]["improved"]):
         assert len(system["per_lap"]) == 2
         assert system["lap1_x_dev_cm"]["mean"] == pytest.approx(
@@ -84,10 +94,12 @@ def test_table3_reports_the_targets_and_the_instrument(table3_laps: Path) -> Non
     assert "lap 1" in md and "lap 2" in md
     assert "target 40–60 %" in md and "target ≥ 60 %" in md and "within ×1.5" in md
     assert "an option of the metric, not of the vehicle" in md
+    assert "lost the line and stopped with the alarm raised" in md
     data = _load(table3_laps / "table3.json")
     for run in data["runs"]:
         assert run["measured_mean_abs_x_dev_m"] >= 0.0
-        assert "measured_mean_abs_y_dev_m" in run["per_lap"][0]
+        if run["per_lap"]:
+            assert "measured_mean_abs_y_dev_m" in run["per_lap"][0]
     assert (table3_laps / "laps_trapezoid.png").read_bytes()[:8] == PNG_MAGIC
 
 

@@ -221,6 +221,7 @@ def test_python_dash_m_runs_the_command() -> None:
         "budget",
         "consistency",
         "revisit",
+        "midrun",
         "all",
     ):
         assert name in done.stdout
