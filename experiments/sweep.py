@@ -2,14 +2,19 @@
 
 - Nail spacing: the improved mode with a nail every ``s`` metres of path (the first still at
   ``nails.first_at_m``), for each ``s`` of the grid; the conventional mode, which reads no
-  nails, is the reference line. Note that a heading fix needs two nail readings within
-  ``nails.heading_fix_max_gap_m`` of travel (by default 1.6 nail spacings, so it follows the
-  swept spacing): a missed nail leaves the next reading a position fix only.
+  nails, is the reference line. Every applied reading fixes the heading too where the profile
+  has the chord heading fix (``extended``): the estimate's covariance weighs the chord from the
+  previous fix by the travel between them, so a longer spacing or a missed nail gives a weaker
+  heading fix, not none (``nails.heading_fix_max_gap_m`` sets a limit; by default there is
+  none).
 - Injected drift: both modes with a constant gyro bias of ``d`` °/s added from the start
-  (``gyro.drift.bias_dps``), on top of the configuration's own gyro errors (by default an
-  uncalibrated turn-on bias of 0.3 °/s, 1σ, of random sign per seed).
+  (``gyro.drift.bias_dps``), on top of the configuration's own gyro errors (by default a
+  turn-on bias of 0.3 °/s, 1σ, of random sign per seed: a MEMS gyro calibrated at standstill
+  that then warms up).
 
-Every point runs the same seeds, so neighbouring points differ by the parameter, not the noise.
+Both on the command's configuration: its error budget (realistic by default) and its profile
+(``extended`` by default), which the tables' captions and the figures' titles name. Every point
+runs the same seeds, so neighbouring points differ by the parameter, not the noise.
 """
 
 from collections.abc import Sequence
@@ -200,6 +205,7 @@ def run(ctx: Context) -> Section:
     ]
     write_json(ctx.out / "sweep.json", data)
 
+    setting = f"{ctx.config.budget} budget, {ctx.config.profile} profile"
     figure_files = []
     for path in ctx.paths:
         entry = summary[path]
@@ -208,7 +214,7 @@ def run(ctx: Context) -> Section:
         name = f"sweep_spacing_{path}.png"
         figures.sweep_curves(
             ctx.out / name,
-            f"{path}: improved mode against nail spacing",
+            f"{path}: improved mode against nail spacing ({setting})",
             "nail spacing, m",
             list(ctx.spacings_m),
             {f"improved, {axis}": _curve(improved, f"{axis}_dev_cm") for axis in ("x", "y")},
@@ -218,7 +224,7 @@ def run(ctx: Context) -> Section:
         name = f"sweep_drift_{path}.png"
         figures.sweep_curves(
             ctx.out / name,
-            f"{path}: both modes against an injected gyro drift",
+            f"{path}: both modes against an injected gyro drift ({setting})",
             "injected gyro bias, °/s",
             list(ctx.drifts_dps),
             {
@@ -229,7 +235,7 @@ def run(ctx: Context) -> Section:
         )
         figure_files.append(name)
 
-    caption = f"mean ± std over {seeds_note(ctx.seeds)}"
+    caption = f"mean ± std over {seeds_note(ctx.seeds)}, {setting}"
     console = "\n".join(
         [
             f"Sweep over nail spacing (improved mode), {caption}",
@@ -245,9 +251,10 @@ def run(ctx: Context) -> Section:
             "",
             "The improved mode's mean deviation against the nail spacing (the conventional mode "
             "reads no nails: its row is the reference), and both modes against a constant gyro "
-            "bias injected from the start on top of the configured gyro. A heading fix needs "
-            "two readings within 1.6 spacings of travel (`nails.heading_fix_max_gap_m`), so a "
-            f"missed nail leaves the position fix only. Mean deviation in cm, {caption}.",
+            "bias injected from the start on top of the configured gyro. With the extended "
+            "profile every applied reading also fixes the heading, weighed by the chord from "
+            "the previous fix: a longer spacing or a missed nail makes that fix weaker. Mean "
+            f"deviation from the plan in cm, {caption}.",
             "",
             markdown_table(SPACING_HEADER, _spacing_rows(summary)),
             "",

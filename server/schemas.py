@@ -482,9 +482,10 @@ NAIL_NULLABLE = ("nail_x_m", "nail_y_m", "delta_d_m", "true_bar_offset_m")
 @pydantic.dataclasses.dataclass(frozen=True, kw_only=True)
 class NailFrame(NailEvent):
     """One pass of the sensor bar over a nail, sent the tick it happens: the twin's
-    :class:`twin.NailEvent`, and where it comes from. ``kind`` read: used; ambiguous: used,
-    read near the edge of the bar's reach; clipped: not used; unmatched: no map nail near
-    (``nail_x_m``, ``nail_y_m`` null); missed: not seen (``delta_d_m`` null)."""
+    :class:`twin.NailEvent`, and where it comes from. ``kind`` read: within the calibrated
+    range; ambiguous: near the edge of the bar's reach; clipped: beyond the calibrated range,
+    weighed as a coarse fix; unmatched: no map nail near (``nail_x_m``, ``nail_y_m`` null), not
+    used; missed: not seen (``delta_d_m`` null). ``decision`` applied, gated or unused."""
 
     type: Literal["nail"]
     id: int = Field(description="Event-log id (GET /api/events).")
