@@ -15,12 +15,24 @@ import numpy as np
 import numpy.typing as npt
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
 from experiments.drive import Trace
+from experiments.stats import ecdf
 
 DEG = 180.0 / math.pi
 DPI = 110
-MODE_COLOURS = {"improved": "tab:blue", "conventional": "tab:red"}
+MODE_COLOURS = {
+    "improved": "tab:blue",
+    "conventional": "tab:red",
+    "improved, extended": "tab:blue",
+    "improved, paper": "tab:purple",
+}
+
+
+def colour(name: str, index: int = 0) -> str:
+    """The colour of a system (mode, or mode and profile), else the cycle's ``index``-th."""
+    return MODE_COLOURS.get(name, f"C{(index + 2) % 10}")
 
 
 def _subplots(figsize: tuple[float, float], *args: Any, **kwargs: Any) -> tuple[Figure, Any]:
@@ -49,7 +61,7 @@ def trajectories(file: Path, title: str, traces: Mapping[str, Trace]) -> None:
         ax.plot(
             trace.true_x_m,
             trace.true_y_m,
-            color=MODE_COLOURS.get(mode, "tab:green"),
+            color=colour(mode),
             lw=1.6,
             label="true",
         )
@@ -93,7 +105,7 @@ def cross_track(file: Path, title: str, traces: Mapping[str, Trace]) -> None:
         ax.plot(
             trace.progress_m,
             100.0 * trace.cross_track_m,
-            color=MODE_COLOURS.get(mode, "tab:green"),
+            color=colour(mode),
             lw=1.2,
             label=mode,
         )
@@ -291,4 +303,183 @@ def ablation_bars(
     ax.set_title(title)
     ax.grid(True, axis="y", alpha=0.3)
     ax.legend(fontsize=8)
+    _save(fig, file)
+
+
+def ecdfs(
+    file: Path,
+    title: str,
+    panels: Mapping[str, Mapping[str, Sequence[float]]],
+    tolerance: float | None = None,
+    unit: str = "cm",
+) -> None:
+    """Empirical distribution functions, one panel per figure, one step curve per mode.
+
+    ``panels``: figure label → {mode: per-run values in ``unit``}; ``tolerance`` is drawn as a
+    vertical line, so the height of a curve where it crosses the line is the share within it.
+    """
+    fig, axes = _subplots((5.0 * len(panels), 4.0), 1, len(panels), squeeze=False)
+    for ax, (label, by_mode) in zip(axes[0], panels.items(), strict=True):
+        for mode, values in by_mode.items():
+            data, share = ecdf(values)
+            if not data.size:
+                continue
+            ax.step(
+                np.concatenate([[data[0]], data]),
+                np.concatenate([[0.0], share]),
+                where="post",
+                color=MODE_COLOURS.get(mode, "tab:green"),
+                lw=1.4,
+                label=f"{mode} (n = {data.size})",
+            )
+        if tolerance is not None:
+            ax.axvline(
+                tolerance, color="k", lw=0.9, ls="--", label=f"tolerance {tolerance:g} {unit}"
+            )
+        if all(v > 0.0 for values in by_mode.values() for v in values if math.isfinite(v)):
+            ax.set_xscale("log")  # the modes lie a decade apart
+        ax.set_xlabel(f"{label}, {unit}")
+        ax.set_ylabel("share of runs at or below")
+        ax.set_ylim(0.0, 1.02)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8, loc="best")
+    fig.suptitle(title)
+    _save(fig, file)
+
+
+def per_lap(
+    file: Path,
+    title: str,
+    systems: Mapping[str, Sequence[Mapping[str, Any]]],
+    log: bool = False,
+) -> None:
+    """Mean x and y deviation lap by lap, each system a line with its 95 % interval as a band.
+
+    ``systems``: label → the per-lap rows of a summary (``lap``, ``x_dev_cm``, ``y_dev_cm``,
+    each a spread as a mapping).
+    """
+    fig, axes = _subplots((11.0, 4.0), 1, 2, sharey=True)
+    for index, (label, rows) in enumerate(systems.items()):
+        laps = np.asarray([row["lap"] for row in rows], dtype=float)
+        for ax, key in zip(axes, ("x_dev_cm", "y_dev_cm"), strict=True):
+            mean = np.asarray([row[key]["mean"] for row in rows], dtype=float)
+            lo = np.asarray([row[key]["ci_low"] for row in rows], dtype=float)
+            hi = np.asarray([row[key]["ci_high"] for row in rows], dtype=float)
+            c = colour(label, index)
+            ax.plot(laps, mean, "o-", ms=3, lw=1.3, color=c, label=label)
+            ok = np.isfinite(lo) & np.isfinite(hi)
+            if np.any(ok):
+                ax.fill_between(laps[ok], lo[ok], hi[ok], color=c, alpha=0.15, lw=0)
+    for ax, axis in zip(axes, ("x", "y"), strict=True):
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.set_xlabel("lap")
+        ax.set_title(f"mean {axis} deviation")
+        ax.grid(True, alpha=0.3)
+        if log:
+            ax.set_yscale("log")
+        else:
+            ax.set_ylim(bottom=0.0)
+    axes[0].set_ylabel("mean deviation, cm")
+    axes[0].legend(fontsize=8)
+    fig.suptitle(title)
+    _save(fig, file)
+
+
+def histograms(
+    file: Path,
+    title: str,
+    panels: Mapping[str, tuple[Sequence[float], Mapping[str, Sequence[int]]]],
+    tolerance: float | None = None,
+    unit: str = "cm",
+) -> None:
+    """Histograms of per-run values, one panel per figure, the modes overlaid on shared bins.
+
+    ``panels``: figure label → (bin edges in ``unit``, {mode: counts per bin}); bins spread
+    over more than a factor of 4 are drawn on a log axis (they are spaced for one).
+    """
+    fig, axes = _subplots((5.0 * len(panels), 4.0), 1, len(panels), squeeze=False)
+    for ax, (label, (edges, by_mode)) in zip(axes[0], panels.items(), strict=True):
+        bins = np.asarray(edges, dtype=float)
+        for mode, counts in by_mode.items():
+            ax.stairs(
+                np.asarray(counts, dtype=float),
+                bins,
+                fill=True,
+                alpha=0.35,
+                color=MODE_COLOURS.get(mode, "tab:green"),
+                label=mode,
+            )
+            ax.stairs(
+                np.asarray(counts, dtype=float),
+                bins,
+                color=MODE_COLOURS.get(mode, "tab:green"),
+                lw=1.0,
+            )
+        if tolerance is not None:
+            ax.axvline(
+                tolerance, color="k", lw=0.9, ls="--", label=f"tolerance {tolerance:g} {unit}"
+            )
+        if bins[0] > 0.0 and bins[-1] > 4.0 * bins[0]:
+            ax.set_xscale("log")  # the bins are spaced evenly on a log scale
+        ax.set_xlabel(f"{label}, {unit}")
+        ax.set_ylabel("runs")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8, loc="upper right")
+    fig.suptitle(title)
+    _save(fig, file)
+
+
+def share_bars(
+    file: Path,
+    title: str,
+    sources: Sequence[str],
+    groups: Mapping[str, Sequence[float]],
+    xlabel: str,
+) -> None:
+    """Horizontal bars, one row per error source, one bar per group (e.g. removed from all,
+    added alone), in cm."""
+    fig, ax = _subplots((8.0, 0.45 * len(sources) * max(len(groups), 1) + 1.6))
+    n = len(groups)
+    height = 0.8 / max(n, 1)
+    positions = np.arange(len(sources), dtype=float)
+    for k, (label, values) in enumerate(groups.items()):
+        ax.barh(positions + (k - (n - 1) / 2) * height, values, height, label=label)
+    ax.set_yticks(positions)
+    ax.set_yticklabels(sources, fontsize=8)
+    ax.invert_yaxis()
+    ax.axvline(0.0, color="k", lw=0.6)
+    ax.set_xlabel(xlabel)
+    ax.set_title(title)
+    ax.grid(True, axis="x", alpha=0.3)
+    ax.legend(fontsize=8)
+    _save(fig, file)
+
+
+def nees(
+    file: Path,
+    title: str,
+    panels: Sequence[tuple[str, npt.NDArray[np.float64], Mapping[str, npt.NDArray[np.float64]]]],
+    bounds: tuple[float, float],
+    ylabel: str,
+) -> None:
+    """The average NEES over seeds against time, one panel per state, with the 95 % χ² bounds.
+
+    ``panels``: (title, t_s, {label: average NEES per sample}); ``bounds``: the two-sided 95 %
+    interval of the average of M χ²(1) variables.
+    """
+    fig, axes = _subplots((9.0, 3.2 * len(panels)), len(panels), 1, squeeze=False, sharex=True)
+    lo, hi = bounds
+    for ax, (panel_title, t, curves) in zip(axes[:, 0], panels, strict=True):
+        for index, (label, values) in enumerate(curves.items()):
+            ax.plot(t, values, lw=1.0, color=colour(label, index), label=label)
+        ax.axhline(lo, color="k", lw=0.8, ls="--", label="95 % bounds")
+        ax.axhline(hi, color="k", lw=0.8, ls="--")
+        ax.axhline(1.0, color="0.5", lw=0.6, ls=":")
+        ax.set_yscale("log")
+        ax.set_ylabel(ylabel)
+        ax.set_title(panel_title)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8, loc="upper left")
+    axes[-1, 0].set_xlabel("time, s")
+    fig.suptitle(title, y=1.0 + 0.04 / len(panels))
     _save(fig, file)

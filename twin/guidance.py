@@ -52,6 +52,17 @@ point (``finished``); a closed one is driven lap after lap (or ``laps`` times, s
 start). The progress is unwrapped, so laps = progress // L.
 
 Wheels (differential drive, track D): v_left = v − ω·D/2, v_right = v + ω·D/2.
+
+Overrides for a lost guide line (:mod:`twin.line_watch`). :meth:`PathFollower.halt` brakes v and
+ω to zero at their rate limits and holds them there ("halt") until :meth:`PathFollower.resume`.
+:meth:`PathFollower.sweep` creeps (speed capped) to a station, stops there as at a corner and
+turns on the spot to the path heading +θ, −θ and back (each turn like a corner's, "sweep"), so a
+sensor bar ahead of the axle swings ±a·sin θ across the line; then it drives on at the capped
+speed until :meth:`PathFollower.resume`.
+
+Stall. A run whose progress has grown by less than ``stall_distance_m`` over the last
+``stall_after_s`` (stopped, pinned, or turning in place) while not finished is ``stalled``: a
+reported condition, the follower itself does nothing about it.
 """
 
 from __future__ import annotations
@@ -64,10 +75,11 @@ from typing import Literal
 import numpy as np
 from pydantic import Field, model_validator
 
+from twin.frames import wrap_angle
 from twin.frozen import FrozenModel
-from twin.paths import Path, wrap_angle
+from twin.paths import Path
 
-Mode = Literal["drive", "pivot", "finished"]
+Mode = Literal["drive", "pivot", "finished", "halt", "sweep"]
 
 #: Station tolerance when stepping from one stop to the next, m.
 _S_EPS = 1e-9
@@ -292,6 +304,22 @@ class GuidanceConfig(FrozenModel):
         le=1_000_000,
         description="Closed path: laps to drive before stopping at the start; 0 = drive forever.",
     )
+    stall_after_s: float = Field(
+        20.0,
+        gt=0.0,
+        le=1e6,
+        description=(
+            "A run that makes less than stall_distance_m of progress along its path in this "
+            "long, unfinished, is reported stalled, s (a corner's stop and turn takes a few "
+            "seconds)."
+        ),
+    )
+    stall_distance_m: float = Field(
+        0.05,
+        gt=0.0,
+        le=100.0,
+        description="Progress that counts as moving on for the stall watch, m.",
+    )
 
     @model_validator(mode="after")
     def _consistent(self) -> GuidanceConfig:
@@ -330,7 +358,10 @@ class GuidanceCommand:
     lookahead_m: float
     """Look-ahead ℓ used, m."""
     mode: Mode
-    """"drive", "pivot" (turning on the spot) or "finished"."""
+    """"drive", "pivot" (turning on the spot), "finished", "halt" (held at a standstill) or
+    "sweep" (turning on the spot to swing the sensor bar across the line)."""
+    stalled: bool
+    """No progress for ``stall_after_s`` while not finished."""
 
 
 class PathFollower:
@@ -477,6 +508,53 @@ class PathFollower:
         self._mode: Mode = "drive"
         self._first = True
         self._hold: tuple[float, float] | None = None
+        self._halted = False
+        self._speed_cap = math.inf
+        self._sweep_s = math.inf
+        self._sweep_turns: list[float] = []
+        self._sweep_done = False
+        self._clock_s = 0.0
+        self._moved_at_s = 0.0
+        self._moved_progress = start
+
+    # ------------------------------------------------------------------ overrides
+
+    def halt(self) -> None:
+        """Brake to a standstill and hold it (no turning either) until :meth:`resume`."""
+        self._halted = True
+
+    def resume(self) -> None:
+        """Drive on normally after :meth:`halt` or :meth:`sweep` (aligning first, on the spot,
+        if the heading is off)."""
+        if not (self._halted or self._sweep_turns or self._speed_cap < math.inf):
+            return
+        if self._mode in ("halt", "sweep"):
+            self._mode = "pivot"
+            self._hold = None
+        self._halted = False
+        self._speed_cap = math.inf
+        self._sweep_s = math.inf
+        self._sweep_turns = []
+        self._sweep_done = False
+
+    def sweep(self, station_m: float, half_angle_rad: float, speed_m_s: float) -> None:
+        """Creep at ``speed_m_s`` to the (unwrapped) station, stop there and turn on the spot
+        to the path heading +θ, −θ and back; then drive on at that speed until :meth:`resume`."""
+        self._halted = False
+        self._speed_cap = speed_m_s
+        self._sweep_s = station_m
+        self._sweep_turns = [half_angle_rad, -half_angle_rad, 0.0]
+        self._sweep_done = False
+
+    @property
+    def sweep_done(self) -> bool:
+        """The turns of the last :meth:`sweep` are over."""
+        return self._sweep_done
+
+    @property
+    def station_m(self) -> float:
+        """The unwrapped station of the reference point now, m."""
+        return self._s
 
     def _next_stop(self, after: float) -> tuple[float, bool]:
         """The first stop beyond station ``after`` (unwrapped) and whether it ends the run."""
@@ -563,7 +641,87 @@ class PathFollower:
         dt = cfg.period_s if dt_s is None else dt_s
         v_prev = self._v
         w_prev = self._omega
+        mode, s_u, e, psi_r, kappa = self._reference_point(x, y, v_prev, dt)
+        ell = self._lookahead(v_prev)
+        epsi = wrap_angle(yaw - psi_r)
+        dpsi = wrap_angle(psi_r - math.atan2(e, ell) - yaw)
+        # Turns on the spot aim with the longest look-ahead: the aim is then insensitive to
+        # millimetres of offset, and once aligned the driving law never asks for another turn.
+        dpsi_spot = wrap_angle(psi_r - math.atan2(e, cfg.lookahead_max_m) - yaw)
+        mode = self._next_mode(mode, dpsi_spot, v_prev, w_prev)
+        if mode == "sweep":
+            dpsi_spot = self._sweep_turn(psi_r, yaw, v_prev, w_prev)
+            mode = "sweep" if self._sweep_turns else "pivot"
+        if self._halted and mode != "finished":
+            mode = "halt"
+        v_t = self._speed_target(mode, s_u, x, y, yaw, dpsi, v_prev, dt)
+        v = self._limit_speed(v_t, v_prev, mode, dt)
+        w_t = self._yaw_rate_target(mode, v, e, kappa, epsi, dpsi, dpsi_spot, ell, w_prev)
+        w = self._limit_yaw_rate(w_t, w_prev, dt)
+        v, w = self._within_wheel_limit(v, w)
 
+        self._v = v
+        self._omega = w
+        self._mode = mode
+        self._s = s_u
+        if s_u > self._progress:
+            self._progress = s_u
+        path = self.path
+        s_m = s_u % path.length if path.closed else s_u
+        finished = mode == "finished" and v == 0.0 and w == 0.0
+        return GuidanceCommand(
+            v_m_s=v,
+            omega_rad_s=w,
+            left_wheel_m_s=v - w * self._half_track,
+            right_wheel_m_s=v + w * self._half_track,
+            s_m=s_m,
+            cross_track_m=e,
+            progress_m=self._progress,
+            finished=finished,
+            heading_error_rad=dpsi_spot if mode in ("pivot", "sweep") else dpsi,
+            lookahead_m=ell,
+            mode=mode,
+            stalled=self._watch_progress(dt, finished),
+        )
+
+    def _watch_progress(self, dt: float, finished: bool) -> bool:
+        """Whether the run has stalled: under ``stall_distance_m`` of progress in the last
+        ``stall_after_s``, unfinished."""
+        self._clock_s += dt
+        if finished or self._progress - self._moved_progress >= self.config.stall_distance_m:
+            self._moved_progress = self._progress
+            self._moved_at_s = self._clock_s
+            return False
+        return self._clock_s - self._moved_at_s >= self.config.stall_after_s
+
+    def _sweep_turn(self, psi_r: float, yaw: float, v_prev: float, w_prev: float) -> float:
+        """The heading still to turn to the sweep's current target; the next target once
+        aligned and still, and the sweep done after the last."""
+        cfg = self.config
+        dpsi = wrap_angle(psi_r + self._sweep_turns[0] - yaw)
+        if (
+            abs(dpsi) < cfg.align_tolerance_rad
+            and abs(w_prev) <= 2.0 * cfg.pivot_gain_1_s * cfg.align_tolerance_rad
+            and abs(v_prev) <= cfg.creep_speed_m_s
+        ):
+            self._sweep_turns.pop(0)
+            if not self._sweep_turns:
+                self._sweep_done = True
+                return wrap_angle(psi_r - yaw)
+            dpsi = wrap_angle(psi_r + self._sweep_turns[0] - yaw)
+        return dpsi
+
+    def _reference_point(
+        self, x: float, y: float, v_prev: float, dt: float
+    ) -> tuple[Mode, float, float, float, float]:
+        """The mode, station, offset, reference heading and curvature for the pose.
+
+        The search runs from the last station over the distance three calls may travel (plus
+        a margin), never behind the last corner cleared nor beyond the next stop. A stop
+        reached (within ``stop_tolerance_m``, at creep speed at most) ends the run at the
+        last one, or clears the corner and starts the turn on the spot.
+        """
+        cfg = self.config
         if self._first:
             window = cfg.acquire_window_m
         else:
@@ -571,8 +729,18 @@ class PathFollower:
         lo = max(self._s_clear, self._s - window)
         hi = min(self._s_stop, self._s + window)
         s_u, e, psi_r, kappa = self._reference(x, y, lo, hi)
-
         mode = self._mode
+        if mode == "halt":
+            mode = "drive"
+        if (
+            mode == "drive"
+            and self._sweep_turns
+            and self._sweep_s - s_u <= cfg.stop_tolerance_m
+            and v_prev <= cfg.creep_speed_m_s
+        ):
+            mode = "sweep"
+            self._sweep_s = math.inf
+            self._hold = (x, y)
         if (
             mode == "drive"
             and self._s_stop - s_u <= cfg.stop_tolerance_m
@@ -582,29 +750,41 @@ class PathFollower:
                 mode = "finished"
                 s_u = self._s_stop
             else:
-                self._s_clear = self._s_stop
-                self._s_stop, self._stop_final = self._next_stop(self._s_clear)
-                hi = min(self._s_stop, self._s_clear + window)
-                s_u, e, psi_r, kappa = self._reference(x, y, self._s_clear, hi)
+                s_u, e, psi_r, kappa = self._clear_corner(x, y, window)
                 mode = "pivot"
-                self._hold = self.path.point_at(self._s_clear)
+        return mode, s_u, e, psi_r, kappa
 
+    def _clear_corner(self, x: float, y: float, window: float) -> tuple[float, float, float, float]:
+        """Step past the corner reached: the next stop, the reference on the leg beyond the
+        corner, and the vertex as the point to hold while turning on the spot."""
+        self._s_clear = self._s_stop
+        self._s_stop, self._stop_final = self._next_stop(self._s_clear)
+        hi = min(self._s_stop, self._s_clear + window)
+        reference = self._reference(x, y, self._s_clear, hi)
+        self._hold = self.path.point_at(self._s_clear)
+        return reference
+
+    def _lookahead(self, v_prev: float) -> float:
+        """The look-ahead ℓ = clamp(ℓ_min + g·v, ℓ_min, ℓ_max), m."""
+        cfg = self.config
         ell = cfg.lookahead_min_m + cfg.lookahead_gain_s * v_prev
         if ell > cfg.lookahead_max_m:
             ell = cfg.lookahead_max_m
         elif ell < cfg.lookahead_min_m:
             ell = cfg.lookahead_min_m
-        epsi = wrap_angle(yaw - psi_r)
-        dpsi = wrap_angle(psi_r - math.atan2(e, ell) - yaw)
-        # Turns on the spot aim with the longest look-ahead: the aim is then insensitive to
-        # millimetres of offset, and once aligned the driving law never asks for another turn.
-        dpsi_spot = wrap_angle(psi_r - math.atan2(e, cfg.lookahead_max_m) - yaw)
+        return ell
 
+    def _next_mode(self, mode: Mode, dpsi_spot: float, v_prev: float, w_prev: float) -> Mode:
+        """Whether to turn on the spot: at the first call when misaligned, while driving when
+        the heading error exceeds ``pivot_threshold_rad``; a turn ends once aligned and still."""
+        cfg = self.config
         if self._first:
             self._first = False
             if mode != "finished":
                 mode = "pivot" if abs(dpsi_spot) > cfg.align_tolerance_rad else "drive"
                 self._hold = None
+        elif mode == "sweep":
+            return mode
         elif mode == "drive" and abs(dpsi_spot) > cfg.pivot_threshold_rad:
             mode = "pivot"
             self._hold = None  # held where the vehicle has slowed down
@@ -615,46 +795,94 @@ class PathFollower:
             and abs(v_prev) <= cfg.creep_speed_m_s
         ):
             mode = "drive"
+        return mode
 
-        # Speed.
+    def _speed_target(
+        self,
+        mode: Mode,
+        s_u: float,
+        x: float,
+        y: float,
+        yaw: float,
+        dpsi: float,
+        v_prev: float,
+        dt: float,
+    ) -> float:
+        """The speed asked for before the rate limit, m/s: the driving speed, the pivot hold
+        once slowed to creep speed for a turn on the spot, or a stop."""
+        if mode == "drive":
+            return min(self._driving_speed(s_u, dpsi, v_prev, dt), self._speed_cap)
+        if mode in ("pivot", "sweep") and v_prev <= self.config.creep_speed_m_s:
+            return self._pivot_hold_speed(x, y, yaw)
+        return 0.0
+
+    def _driving_speed(self, s_u: float, dpsi: float, v_prev: float, dt: float) -> float:
+        """The least of the cruise speed, the profile's cap and the braking curve to the next
+        stop, times cos Δψ (zero when facing away), m/s."""
+        cfg = self.config
+        v_t = cfg.cruise_speed_m_s
+        v_prof = self._profile_speed(s_u)
+        if v_prof < v_t:
+            v_t = v_prof
+        # Brake on the distance left once the wheel loop's lag has been driven out.
+        stop = self._s_stop if self._s_stop < self._sweep_s else self._sweep_s
+        d = stop - s_u - v_prev * cfg.wheel_lag_s
+        if d < math.inf:
+            v_brake = math.sqrt(2.0 * self._a_plan * max(d, 0.0))
+            if v_brake < cfg.creep_speed_m_s:
+                v_brake = cfg.creep_speed_m_s
+            if v_brake * dt > d:
+                v_brake = max(d, 0.0) / dt
+            if v_brake < v_t:
+                v_t = v_brake
+        c = math.cos(dpsi)
+        return v_t * c if c > 0.0 else 0.0
+
+    def _pivot_hold_speed(self, x: float, y: float, yaw: float) -> float:
+        """While turning on the spot, v = k·(distance to the pivot point along the heading),
+        within ± the creep speed, m/s."""
+        cfg = self.config
+        # Hold the pivot point along the heading: unequal wheels would walk the vehicle
+        # off the vertex while it turns.
+        if self._hold is None:
+            self._hold = (x, y)
+        hx, hy = self._hold
+        along = (hx - x) * math.cos(yaw) + (hy - y) * math.sin(yaw)
+        creep = cfg.creep_speed_m_s
+        return min(max(cfg.pivot_hold_gain_1_s * along, -creep), creep)
+
+    def _limit_speed(self, v_t: float, v_prev: float, mode: Mode, dt: float) -> float:
+        """The speed within |Δv| ≤ a·T of the last, and not backwards but to hold a pivot."""
+        cfg = self.config
         a_up = cfg.max_accel_m_s2 * dt
         a_down = cfg.max_decel_m_s2 * dt
-        if mode == "drive":
-            v_t = cfg.cruise_speed_m_s
-            v_prof = self._profile_speed(s_u)
-            if v_prof < v_t:
-                v_t = v_prof
-            # Brake on the distance left once the wheel loop's lag has been driven out.
-            d = self._s_stop - s_u - v_prev * cfg.wheel_lag_s
-            if d < math.inf:
-                v_brake = math.sqrt(2.0 * self._a_plan * max(d, 0.0))
-                if v_brake < cfg.creep_speed_m_s:
-                    v_brake = cfg.creep_speed_m_s
-                if v_brake * dt > d:
-                    v_brake = max(d, 0.0) / dt
-                if v_brake < v_t:
-                    v_t = v_brake
-            c = math.cos(dpsi)
-            v_t = v_t * c if c > 0.0 else 0.0
-        elif mode == "pivot" and v_prev <= cfg.creep_speed_m_s:
-            # Hold the pivot point along the heading: unequal wheels would walk the vehicle
-            # off the vertex while it turns.
-            if self._hold is None:
-                self._hold = (x, y)
-            hx, hy = self._hold
-            along = (hx - x) * math.cos(yaw) + (hy - y) * math.sin(yaw)
-            creep = cfg.creep_speed_m_s
-            v_t = min(max(cfg.pivot_hold_gain_1_s * along, -creep), creep)
-        else:
-            v_t = 0.0
         v = min(max(v_t, v_prev - a_down), v_prev + a_up)
-        if v < 0.0 and mode != "pivot":
+        if v < 0.0 and mode not in ("pivot", "sweep"):
             v = 0.0
+        return v
 
-        # Yaw rate.
-        if mode == "finished":
-            w_t = 0.0
-        elif mode == "pivot" and abs(v) <= cfg.creep_speed_m_s:
+    def _yaw_rate_target(
+        self,
+        mode: Mode,
+        v: float,
+        e: float,
+        kappa: float,
+        epsi: float,
+        dpsi: float,
+        dpsi_spot: float,
+        ell: float,
+        w_prev: float,
+    ) -> float:
+        """The yaw rate asked for before the rate limit, rad/s.
+
+        Turning on the spot: braked along √(2·f_α·α·|Δψ′|) on the angle Δψ′ left after the
+        wheel loop's lag, within ω_max and k_p·|Δψ′|. Driving: the steering law (curvature
+        feed-forward, the offset's rate and the heading error). Finished: zero.
+        """
+        cfg = self.config
+        if mode in ("finished", "halt"):
+            return 0.0
+        if mode in ("pivot", "sweep") and abs(v) <= cfg.creep_speed_m_s:
             # Likewise the heading still to turn once the lag has been driven out.
             lead = dpsi_spot - w_prev * cfg.wheel_lag_s
             mag = abs(lead)
@@ -663,17 +891,19 @@ class PathFollower:
                 math.sqrt(2.0 * cfg.planned_yaw_decel_fraction * cfg.max_yaw_accel_rad_s2 * mag),
                 cfg.pivot_gain_1_s * mag,
             )
-            if lead < 0.0:
-                w_t = -w_t
-        else:
-            denom = 1.0 - kappa * e
-            if denom < 0.5:
-                denom = 0.5
-            w_t = v * (
-                kappa * math.cos(epsi) / denom
-                - ell / (ell * ell + e * e) * math.sin(epsi)
-                + cfg.heading_gain / ell * dpsi
-            )
+            return -w_t if lead < 0.0 else w_t
+        denom = 1.0 - kappa * e
+        if denom < 0.5:
+            denom = 0.5
+        return v * (
+            kappa * math.cos(epsi) / denom
+            - ell / (ell * ell + e * e) * math.sin(epsi)
+            + cfg.heading_gain / ell * dpsi
+        )
+
+    def _limit_yaw_rate(self, w_t: float, w_prev: float, dt: float) -> float:
+        """The yaw rate within |Δω| ≤ α·T of the last and |ω| ≤ ω_max."""
+        cfg = self.config
         da = cfg.max_yaw_accel_rad_s2 * dt
         w = min(max(w_t, w_prev - da), w_prev + da)
         w_max = cfg.max_yaw_rate_rad_s
@@ -681,31 +911,14 @@ class PathFollower:
             w = w_max
         elif w < -w_max:
             w = -w_max
+        return w
 
+    def _within_wheel_limit(self, v: float, w: float) -> tuple[float, float]:
+        """v and ω scaled down together if a wheel, at |v| + |ω|·D/2, would exceed its limit."""
         wheel = abs(v) + abs(w) * self._half_track
-        if wheel > cfg.max_wheel_speed_m_s:
-            scale = cfg.max_wheel_speed_m_s / wheel
+        limit = self.config.max_wheel_speed_m_s
+        if wheel > limit:
+            scale = limit / wheel
             v *= scale
             w *= scale
-
-        self._v = v
-        self._omega = w
-        self._mode = mode
-        self._s = s_u
-        if s_u > self._progress:
-            self._progress = s_u
-        path = self.path
-        s_m = s_u % path.length if path.closed else s_u
-        return GuidanceCommand(
-            v_m_s=v,
-            omega_rad_s=w,
-            left_wheel_m_s=v - w * self._half_track,
-            right_wheel_m_s=v + w * self._half_track,
-            s_m=s_m,
-            cross_track_m=e,
-            progress_m=self._progress,
-            finished=mode == "finished" and v == 0.0 and w == 0.0,
-            heading_error_rad=dpsi_spot if mode == "pivot" else dpsi,
-            lookahead_m=ell,
-            mode=mode,
-        )
+        return v, w

@@ -42,6 +42,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from pydantic import Field, field_validator, model_validator
 
+from twin.frames import wrap_angle, wrap_angles
 from twin.frozen import FrozenModel
 
 FloatArray = NDArray[np.float64]
@@ -69,12 +70,6 @@ _PYTHON_SEARCH_MAX = 40
 #: for it: rounding of k·L + s grows with k, and 1e-10 of a 10 m loop (0.001 µm) stays far
 #: below anything physical for millions of laps.
 _VERTEX_SNAP = 1e-10
-
-
-def wrap_angle(angle: float) -> float:
-    """An angle wrapped to (−π, π]."""
-    wrapped = math.remainder(angle, 2.0 * math.pi)
-    return math.pi if wrapped == -math.pi else wrapped
 
 
 def trapezoid_waypoints() -> FloatArray:
@@ -290,9 +285,7 @@ class Path:
         self.length: float = float(self.s[-1])
         turns = np.zeros(points.shape[0])
         h = self.segment_headings
-        dh = np.remainder(np.diff(h) + math.pi, 2.0 * math.pi) - math.pi
-        dh[dh == -math.pi] = math.pi  # a U-turn, as wrap_angle has it: (−π, π]
-        turns[1 : 1 + dh.shape[0]] = dh
+        turns[1 : h.shape[0]] = wrap_angles(np.diff(h))
         if is_closed:
             turns[0] = wrap_angle(float(h[0] - h[-1]))
         self.turn_angles: FloatArray = turns
@@ -392,18 +385,21 @@ class Path:
 
         Open path: those in [start, L]. Closed path: k·spacing < L, wrapped into [0, L).
         """
+        count = self.count_every(spacing, start)
+        if self.closed:
+            return np.mod(start + spacing * np.arange(count), self.length)
+        return np.minimum(start + spacing * np.arange(count), self.length)
+
+    def count_every(self, spacing: float, start: float = 0.0) -> int:
+        """How many stations :meth:`stations_every` gives, without making them."""
         if not (spacing > 0.0 and math.isfinite(spacing)):
             raise ValueError(f"spacing must be positive and finite, got {spacing}")
         tol = 1e-9
         if self.closed:
-            count = math.floor((self.length - tol) / spacing) + 1
-            stations = np.mod(start + spacing * np.arange(count), self.length)
-        else:
-            if start < 0.0 or start > self.length + tol:
-                return np.zeros(0)
-            count = math.floor((self.length - start + tol) / spacing) + 1
-            stations = np.minimum(start + spacing * np.arange(count), self.length)
-        return stations
+            return math.floor((self.length - tol) / spacing) + 1
+        if start < 0.0 or start > self.length + tol:
+            return 0
+        return math.floor((self.length - start + tol) / spacing) + 1
 
     def points_every(self, spacing: float, start: float = 0.0) -> FloatArray:
         """Points every ``spacing`` metres of path from station ``start``, shape (K, 2).

@@ -3,11 +3,13 @@
 from fastapi import APIRouter
 
 from server.routes import (
+    compare,
     events,
     faults,
     health,
     mode,
     paths,
+    recordings,
     scenario,
     schema,
     sim,
@@ -21,10 +23,12 @@ ROUTERS: list[APIRouter] = [
     state.router,
     paths.router,
     mode.router,
+    compare.router,
     faults.router,
     sim.router,
     scenario.router,
     events.router,
+    recordings.router,
     schema.router,
     views.router,
     ws.router,

@@ -28,6 +28,7 @@ from websockets.sync.connection import Connection
 from websockets.typing import Subprotocol
 
 from server.loop import telemetry_frame
+from server.origin import OriginPolicy
 from server.scene import (
     COMPARE_TIMEOUT_S,
     FLASH_RGB,
@@ -46,6 +47,7 @@ from server.scene import (
     path_segments,
     yaw_to_wxyz,
 )
+from server.scene_access import SceneGate
 from server.scene_bridge import SceneBridge
 from server.schemas import (
     FaultState,
@@ -54,6 +56,7 @@ from server.schemas import (
     Headings,
     ModeInfo,
     NailFrame,
+    Navigation,
     TelemetryFrame,
     Wheels,
 )
@@ -61,6 +64,7 @@ from server.settings import ServerSettings
 from twin import (
     FilterState,
     Layout,
+    LineStatus,
     Metrics,
     NailEvent,
     Pose,
@@ -156,6 +160,7 @@ def layout(
 
 
 ORIGIN = Pose(0.0, 0.0, 0.0)
+LOCKED = LineStatus("locked", 0, 0.004, 0.0, "none", False)
 WHEEL = WheelState(0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.1, 0.0)
 
 
@@ -229,6 +234,7 @@ def frame(
             laps=2,
             distance_m=3.5,
         ),
+        navigation=Navigation(line=LOCKED, stalled=False),
     )
 
 
@@ -683,6 +689,22 @@ def test_read_only_disables_the_controls_and_ignores_clients(
     assert scene.controls["mode"].value == "improved"  # still shows the truth
 
 
+def test_a_client_the_gate_refuses_only_watches(
+    make_scene: Callable[..., TwinScene], commands: Commands
+) -> None:
+    """The scene's gate (server.scene_access) decides per client: one it did not let steer
+    (a foreign page, or no token shown) changes nothing; one it did, steers."""
+    gate = SceneGate(OriginPolicy(), token="a-scene-token")
+    scene = make_scene(gate=gate)
+    scene.set_path(layout(TRAPEZOID, True, NAILS))
+    user_sets(scene.controls["mode"], "conventional")  # client 0, not let in
+    user_clicks(scene.controls["pause"])
+    assert commands.calls == []
+    gate._steering.add(0)  # as if client 0 had shown the token at its handshake
+    user_clicks(scene.controls["pause"])
+    assert commands.calls == [("pause", {})]
+
+
 # ---------------------------------------------------------------------------------------------
 # A real client.
 
@@ -875,7 +897,7 @@ def test_the_compare_twin_has_its_own_vehicle_ghost_and_trails(
 
 
 @dataclasses.dataclass(frozen=True)
-class LineStatus:
+class LineRecord:
     """Stands in for the navigation's line record, which frames may carry."""
 
     state: str
@@ -886,7 +908,7 @@ class LineStatus:
 
 
 class FrameWithLine(TelemetryFrame):
-    line: LineStatus
+    line: LineRecord
 
 
 def test_the_line_state_and_its_alarms_show_when_the_frame_carries_them(
@@ -898,7 +920,7 @@ def test_the_line_state_and_its_alarms_show_when_the_frame_carries_them(
     scene.update(plain)
     assert "line" not in scene.markdown("status")
 
-    lost = FrameWithLine(**dict(plain), line=LineStatus("lost", 3, 0.0123, 4.5, True))
+    lost = FrameWithLine(**dict(plain), line=LineRecord("lost", 3, 0.0123, 4.5, True))
     text = line_markdown(lost)
     assert text is not None
     assert "⚠ line **lost**" in text
@@ -907,7 +929,7 @@ def test_the_line_state_and_its_alarms_show_when_the_frame_carries_them(
     clock.advance(0.2)
     scene.update(lost)
     assert "⚠ line **lost**" in scene.markdown("status")
-    locked = FrameWithLine(**dict(plain), line=LineStatus("locked", 0, 0.002, 9.0, False))
+    locked = FrameWithLine(**dict(plain), line=LineRecord("locked", 0, 0.002, 9.0, False))
     assert (line_markdown(locked) or "").startswith("line **locked**")
     assert "stalled no" in (line_markdown(locked) or "")
 
