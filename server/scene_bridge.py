@@ -2,12 +2,14 @@
 
 The loop hands the bridge its frames, as the models of :mod:`server.schemas`, on the event
 loop's thread: every twin's, where the loop has taps (``add_tap(tap)``, each frame of every
-twin with its JSON text), else the main twin's (:meth:`SimLoop.add_observer`). The bridge redraws the scene's layout (path,
-nails, vehicle) when the path revision of the main twin (the loop's first) changes, and passes
-its telemetry and nail frames on. Telemetry of any other twin is the compare twin's, shown
-beside it; its nail readings are not labelled (it passes the same nails a moment apart). GUI callbacks arrive on viser's threads and go back through
-:meth:`SimLoop.submit_threadsafe`, the same queue and validation as REST: the scene never
-touches a twin.
+twin with its JSON text), else the main twin's (:meth:`SimLoop.add_observer`). The bridge
+redraws the scene's layout (path, nails, vehicle) when the path revision of the main twin (the
+loop's first) changes, and passes its telemetry and nail frames on; the layout's nails are one
+batched node, so that even a map of :data:`twin.MAX_NAILS` nails is drawn in one call on this
+thread. Telemetry of any other twin is the compare twin's, shown beside it; its nail readings
+are not labelled (it passes the same nails a moment apart). GUI callbacks arrive on viser's
+threads and go back through :meth:`SimLoop.submit_threadsafe`, the same queue and validation
+as REST: the scene never touches a twin.
 """
 
 import logging

@@ -15,11 +15,14 @@ Scene nodes (the names a browser test can look for):
 ``/floor``                        infinite grid, 1 m sections and 0.25 m cells
 ``/path``                         the planned path, line segments (closed paths include the last
                                   leg), drawn above the trails
-``/nails/{i}``                    one disc per nail, ``i`` its index in the nail list
-                                  (= ``nail_id``)
-``/nail_labels/{i}``              Δd and correction of the last reading at nail ``i``; only the
-                                  latest reading's label shows, for a while
-``/nail_labels/unmatched``        the same, for a reading with no nail of the map near it
+``/nails``                        every nail of the map, one batched mesh (a disc per nail,
+                                  instance ``i`` at nail ``i`` = ``nail_id``); absent for a
+                                  map without nails
+``/nail_flashes/{k}``             ``k`` < ``FLASH_SLOTS``: discs that light the nails just read,
+                                  coloured by the reading's kind, for a moment
+``/nail_label``                   Δd and correction of the latest reading, at its nail (or where
+                                  the estimate put a reading that no map nail matches), for a
+                                  while
 ``/agv``                          frame at the TRUE pose, origin at the middle of the drive axle
 ``/agv/body``                     body box, 0.36 × 0.26 × 0.08 m, ending where the sensor bar
                                   begins
@@ -27,6 +30,10 @@ Scene nodes (the names a browser test can look for):
 ``/agv/wheel_right``              drive wheel at −track/2
 ``/agv/sensor_bar``               the magnetic sensor bar, the layout's bar offset ahead of the
                                   axle
+``/agv/alarm``                    a ring on the floor round the vehicle, shown with the
+                                  navigation's alarms: red when the guide line is lost or the
+                                  vehicle stalled (the body turns red too), amber when the line
+                                  is degraded
 ``/ghost``                        frame at the ESTIMATED pose; same children as ``/agv``,
 ``/ghost/body`` …                 translucent: ``/ghost/body``, ``/ghost/wheel_left``,
                                   ``/ghost/wheel_right``, ``/ghost/sensor_bar``
@@ -37,7 +44,8 @@ Scene nodes (the names a browser test can look for):
 ``/trails/estimate``              the last ``trail_points`` estimated positions
 ``/trails/dead_reckoning``        the last ``trail_points`` positions of wheel odometry alone
 ``/compare``                      the compare twin's nodes, visible while its frames come:
-``/compare/agv/…``                its vehicle at its true pose (the same parts as ``/agv``),
+``/compare/agv/…``                its vehicle at its true pose (the same parts as ``/agv``,
+                                  its alarm ring too),
 ``/compare/ghost/…``              its ghost at its estimate,
 ``/compare/trails/true``          its true trail,
 ``/compare/trails/estimate``      its estimate's trail
@@ -50,6 +58,7 @@ from server.scene.nodes import (
     COMPARE_ROOT,
     FLASH_S,
     FLASH_SCALE,
+    FLASH_SLOTS,
     LABEL_S,
     TRAIL_SPACING_M,
     Framing,
@@ -57,9 +66,9 @@ from server.scene.nodes import (
     path_segments,
     yaw_to_wxyz,
 )
-from server.scene.palette import FLASH_RGB, NAIL_RGB, hex_colour
+from server.scene.palette import ALARM_RGB, FLASH_RGB, NAIL_RGB, WARN_RGB, hex_colour
 from server.scene.panel import COMMANDS, HOLD_S, Control, OnCommand
-from server.scene.text import legend_markdown, line_markdown
+from server.scene.text import alarm_level, legend_markdown, line_markdown
 from server.scene.twin_scene import (
     COMPARE_TIMEOUT_S,
     RATE_HZ,
@@ -69,23 +78,27 @@ from server.scene.twin_scene import (
 )
 
 __all__ = [
+    "ALARM_RGB",
     "COMMANDS",
     "COMPARE_ROOT",
     "COMPARE_TIMEOUT_S",
     "FLASH_RGB",
     "FLASH_S",
     "FLASH_SCALE",
+    "FLASH_SLOTS",
     "HOLD_S",
     "LABEL_S",
     "NAIL_RGB",
     "RATE_HZ",
     "SLOW_PERIOD_S",
     "TRAIL_SPACING_M",
+    "WARN_RGB",
     "Control",
     "Framing",
     "OnCommand",
     "SceneStartError",
     "TwinScene",
+    "alarm_level",
     "framing_camera",
     "hex_colour",
     "legend_markdown",

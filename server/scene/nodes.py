@@ -13,6 +13,16 @@ Each twin has a :class:`TwinBody`: its vehicle at the true pose, a translucent g
 estimated pose, and trails of both (the main twin also of its wheels' dead reckoning). The
 compare twin's body sits under ``/compare``, shown while its frames keep coming.
 
+The nails are one batched node (``/nails``): one cylinder mesh drawn at every nail's position,
+so that a map of thousands of nails is one message to each browser and one node to draw,
+however many nails it holds. A reading lights its nail with one of a few flash discs laid over
+it (:data:`FLASH_SLOTS`; when more nails flash at once than there are discs, the oldest flash
+gives its disc up), and one label (``/nail_label``) says what the latest reading measured.
+
+A vehicle whose navigation raises the alarm (:func:`server.scene.text.alarm_level`: the guide
+line lost, or the vehicle stalled) turns red inside a red ring on the floor; a degraded line
+puts an amber ring round it.
+
 Trails lie in layers a millimetre or so apart, from the floor up: the compare twin's, dead
 reckoning, the true trail (the widest), the estimate, and the planned path on top as a thin
 line. Where they all coincide (the improved mode, to a few millimetres) the path still shows,
@@ -35,6 +45,9 @@ import numpy.typing as npt
 import viser
 
 from server.scene.palette import (
+    ALARM_RGB,
+    ALARM_RING_INNER_M,
+    ALARM_RING_OUTER_M,
     ARROW_HEAD_LENGTH_M,
     ARROW_HEAD_RADIUS_M,
     ARROW_LENGTH_M,
@@ -55,10 +68,11 @@ from server.scene.palette import (
     TRAIL_POINT_M,
     TRUE_RGB,
     TRUE_TRAIL_POINT_M,
+    WARN_RGB,
     WHEEL_RGB,
     Rgb,
 )
-from server.scene.text import nail_label
+from server.scene.text import AlarmLevel, nail_label
 from server.schemas import NailFrame, TelemetryFrame
 from twin import Layout, Pose, VehicleGeometry
 
@@ -75,11 +89,20 @@ SENSOR_BAR_DIMENSIONS_M: Final = (0.02, 0.32, 0.015)
 BODY_CLEARANCE_M: Final = 0.03
 GHOST_OPACITY: Final = 0.35
 NAIL_HEIGHT_M: Final = 0.006
+#: Facets round a nail's cylinder: a disc of 5 cm reads as round with a dozen.
+NAIL_SEGMENTS: Final = 12
 LABEL_HEIGHT_M: Final = 0.08
 PATH_Z_M: Final = 0.007
+#: The alarm ring lies above the path and the trails.
+ALARM_RING_Z_M: Final = 0.009
+ALARM_RING_SEGMENTS: Final = 48
 FLASH_SCALE: Final = 1.8
+#: Flash discs: how many nails can be lit at once (a flash lasts FLASH_SECONDS of wall time;
+#: at 1 m spacing, 0.5 m/s and 20× that is five).
+FLASH_SLOTS: Final = 8
 
 NAIL_LABEL_UNMATCHED: Final = "unmatched"
+NAIL_LABEL: Final = "/nail_label"
 COMPARE_ROOT: Final = "/compare"
 
 Wxyz = tuple[float, float, float, float]
@@ -124,6 +147,46 @@ def _rotation_about_x(angle_rad: float) -> Wxyz:
     return (math.cos(half), math.sin(half), 0.0, 0.0)
 
 
+def cylinder_mesh(
+    radius_m: float, height_m: float, segments: int
+) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.uint32]]:
+    """A closed cylinder standing on the floor (z from 0 to ``height_m``) as vertices and
+    faces: a ring of ``segments`` vertices at each end, and each cap's centre."""
+    angles = np.linspace(0.0, 2.0 * math.pi, segments, endpoint=False)
+    ring = np.column_stack([radius_m * np.cos(angles), radius_m * np.sin(angles)])
+    bottom = np.column_stack([ring, np.zeros(segments)])
+    top = np.column_stack([ring, np.full(segments, height_m)])
+    centres = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, height_m]])
+    vertices = np.vstack([bottom, top, centres]).astype(np.float32)
+    i = np.arange(segments)
+    j = (i + 1) % segments
+    low_centre, top_centre = 2 * segments, 2 * segments + 1
+    faces = np.vstack(
+        [
+            np.column_stack([i, j, segments + j]),  # the side, counter-clockwise seen from out
+            np.column_stack([i, segments + j, segments + i]),
+            np.column_stack([np.full(segments, top_centre), segments + i, segments + j]),
+            np.column_stack([np.full(segments, low_centre), j, i]),
+        ]
+    ).astype(np.uint32)
+    return vertices, faces
+
+
+def annulus_mesh(
+    inner_m: float, outer_m: float, segments: int
+) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.uint32]]:
+    """A flat ring on the floor, facing up."""
+    angles = np.linspace(0.0, 2.0 * math.pi, segments, endpoint=False)
+    circle = np.column_stack([np.cos(angles), np.sin(angles), np.zeros(segments)])
+    vertices = np.vstack([inner_m * circle, outer_m * circle]).astype(np.float32)
+    i = np.arange(segments)
+    j = (i + 1) % segments
+    faces = np.vstack(
+        [np.column_stack([i, segments + i, segments + j]), np.column_stack([i, segments + j, j])]
+    ).astype(np.uint32)
+    return vertices, faces
+
+
 def reading_position(event: NailFrame, bar_forward_offset_m: float) -> tuple[float, float]:
     """Where the estimate put the nail of a reading: the estimated bar ahead of the axle, and
     Δd to its left (eq. 12); for a reading that no map nail matches."""
@@ -157,7 +220,8 @@ COMPARE_GHOST_LOOK: Final = VehicleLook(
 
 
 class Vehicle:
-    """The handles of one drawn vehicle: a frame and its four parts."""
+    """The handles of one drawn vehicle: a frame and its four parts, and for a vehicle at the
+    true pose (``alarm_ring``) the ring its alarms show in."""
 
     def __init__(
         self,
@@ -166,8 +230,12 @@ class Vehicle:
         geometry: VehicleGeometry,
         look: VehicleLook,
         nodes: dict[str, viser.SceneNodeHandle],
+        *,
+        alarm_ring: bool = False,
     ) -> None:
         self.geometry = geometry
+        self._look = look
+        self.alarm: AlarmLevel | None = None
         radius = geometry.wheel_radius_m
         bar_x = geometry.bar_forward_offset_m
         # The body ends where the bar begins, so the bar shows from above.
@@ -201,6 +269,7 @@ class Vehicle:
             opacity=look.opacity,
             position=(bar_x, 0.0, 0.02),
         )
+        self._body = body
         self._parts: dict[str, viser.SceneNodeHandle] = {
             root: self.frame,
             f"{root}/body": body,
@@ -208,11 +277,39 @@ class Vehicle:
             f"{root}/wheel_right": wheels["right"],
             f"{root}/sensor_bar": bar,
         }
+        self._ring: viser.MeshHandle | None = None
+        if alarm_ring:
+            vertices, faces = annulus_mesh(
+                ALARM_RING_INNER_M, ALARM_RING_OUTER_M, ALARM_RING_SEGMENTS
+            )
+            self._ring = scene.add_mesh_simple(
+                f"{root}/alarm",
+                vertices,
+                faces,
+                color=ALARM_RGB,
+                side="double",
+                position=(0.0, 0.0, ALARM_RING_Z_M),
+                cast_shadow=False,
+                receive_shadow=False,
+                visible=False,
+            )
+            self._parts[f"{root}/alarm"] = self._ring
         nodes.update(self._parts)
 
     def place(self, pose: Pose) -> None:
         self.frame.position = (pose.x_m, pose.y_m, 0.0)
         self.frame.wxyz = yaw_to_wxyz(pose.yaw_rad)
+
+    def show_alarm(self, level: AlarmLevel | None) -> None:
+        """The alarm: the body red inside a red ring; a warning: an amber ring; none: as drawn.
+        Sent only when the level changes."""
+        if level == self.alarm or self._ring is None:
+            return
+        self.alarm = level
+        self._body.color = ALARM_RGB if level == "alarm" else self._look.body
+        if level is not None:
+            self._ring.color = ALARM_RGB if level == "alarm" else WARN_RGB
+        self._ring.visible = level is not None
 
     def remove(self, nodes: dict[str, viser.SceneNodeHandle]) -> None:
         # The frame last: removing it first would take its children's handles with it.
@@ -317,7 +414,7 @@ class TwinBody:
                 vehicle.remove(nodes)
         true_look, ghost_look = self._looks
         self._vehicles = (
-            Vehicle(scene, f"{self.root}/agv", geometry, true_look, nodes),
+            Vehicle(scene, f"{self.root}/agv", geometry, true_look, nodes, alarm_ring=True),
             Vehicle(scene, f"{self.root}/ghost", geometry, ghost_look, nodes),
         )
 
@@ -332,6 +429,15 @@ class TwinBody:
         agv, ghost = self._vehicles
         agv.place(frame.true_pose)
         ghost.place(frame.estimate)
+
+    def show_alarm(self, level: AlarmLevel | None) -> None:
+        if self._vehicles is not None:
+            self._vehicles[0].show_alarm(level)
+
+    @property
+    def alarm(self) -> AlarmLevel | None:
+        """The alarm level the vehicle shows."""
+        return self._vehicles[0].alarm if self._vehicles is not None else None
 
     def add_to_trails(self, frame: TelemetryFrame) -> None:
         for key, look in self._trail_looks.items():
@@ -357,6 +463,15 @@ class TwinBody:
             trail.dirty = False
 
 
+@dataclass(slots=True)
+class FlashSlot:
+    """A flash disc, laid over the nail it lights until its time is up (-1: none)."""
+
+    handle: viser.CylinderHandle
+    nail_id: int = -1
+    until: float = -math.inf
+
+
 class SceneNodes:
     """Every 3-D node of the scene, by name (see the node table of :mod:`server.scene`)."""
 
@@ -371,10 +486,13 @@ class SceneNodes:
         self._bar_offset_m = 0.0
         self._headings: dict[str, viser.ArrowsHandle] = {}
         self._path: viser.LineSegmentsHandle | None = None
-        self._nails: dict[int, viser.CylinderHandle] = {}
-        self._labels: dict[str, viser.LabelHandle] = {}
-        self._flash_until: dict[int, float] = {}
-        self._label_until: dict[str, float] = {}
+        self._nails: viser.BatchedMeshHandle | None = None
+        #: The nails' positions on the floor, (N, 2), by nail id.
+        self.nail_xy: FloatArray = np.zeros((0, 2))
+        self._flashes: list[FlashSlot] = []
+        self._label: viser.LabelHandle | None = None
+        self._label_key: str | None = None
+        self._label_until = -math.inf
         self.framing: Framing | None = None
 
     @property
@@ -411,6 +529,22 @@ class SceneNodes:
         self._compare_root = scene.add_frame(COMPARE_ROOT, show_axes=False, visible=False)
         self.handles[COMPARE_ROOT] = self._compare_root
         self.compare.build(scene, self.handles)
+        for slot in range(FLASH_SLOTS):
+            name = f"/nail_flashes/{slot}"
+            handle = scene.add_cylinder(
+                name,
+                radius=NAIL_RADIUS_M * FLASH_SCALE,
+                height=NAIL_HEIGHT_M * 1.5,  # over the nail it lights
+                color=FLASH_RGB["read"],
+                cast_shadow=False,
+                visible=False,
+            )
+            self._flashes.append(FlashSlot(handle))
+            self.handles[name] = handle
+        self._label = scene.add_label(
+            NAIL_LABEL, "", anchor="bottom-center", font_screen_scale=0.8, visible=False
+        )
+        self.handles[NAIL_LABEL] = self._label
 
     def forget(self) -> None:
         """Drop every handle (of a server that stopped) and clear the trails and countdowns."""
@@ -419,10 +553,10 @@ class SceneNodes:
         self.main.forget()
         self.compare.forget()
         self._headings.clear()
-        self._nails.clear()
-        self._labels.clear()
-        self._flash_until.clear()
-        self._label_until.clear()
+        self._nails = self._label = self._label_key = None
+        self.nail_xy = np.zeros((0, 2))
+        self._flashes.clear()
+        self._label_until = -math.inf
         self.framing = None
 
     def _require(self) -> viser.SceneApi:
@@ -443,16 +577,13 @@ class SceneNodes:
             raise ValueError(f"a path needs at least two waypoints, got {len(layout.waypoints)}")
         if self._path is not None:
             self._path.remove()
-        for handle in self._nails.values():
-            handle.remove()
-        for label in self._labels.values():
-            label.remove()
-        for name in [n for n in self.handles if n.startswith(("/nails/", "/nail_labels/"))]:
-            del self.handles[name]
-        self._nails.clear()
-        self._labels.clear()
-        self._flash_until.clear()
-        self._label_until.clear()
+        if self._nails is not None:
+            self._nails.remove()
+            self._nails = None
+            self.handles.pop("/nails", None)
+        for flash in self._flashes:
+            self._end_flash(flash)
+        self._hide_label()
 
         self._path = scene.add_line_segments(
             "/path",
@@ -462,17 +593,10 @@ class SceneNodes:
             position=(0.0, 0.0, PATH_Z_M),
         )
         self.handles["/path"] = self._path
-        for nail_id, (x, y) in enumerate(layout.nails):
-            name = f"/nails/{nail_id}"
-            handle = scene.add_cylinder(
-                name,
-                radius=NAIL_RADIUS_M,
-                height=NAIL_HEIGHT_M,
-                color=NAIL_RGB,
-                position=(float(x), float(y), NAIL_HEIGHT_M / 2.0),
-            )
-            self._nails[nail_id] = handle
-            self.handles[name] = handle
+        self.nail_xy = np.asarray(layout.nails, dtype=np.float64).reshape(-1, 2)
+        if len(self.nail_xy):
+            self._nails = self._add_nails(scene, self.nail_xy)
+            self.handles["/nails"] = self._nails
         self.main.draw_vehicles(scene, layout.vehicle, self.handles)
         self.compare.draw_vehicles(scene, layout.vehicle, self.handles)
         self._bar_offset_m = layout.vehicle.bar_forward_offset_m
@@ -480,6 +604,25 @@ class SceneNodes:
         for body in (self.main, self.compare):
             body.clear_trails()
         self.push_trails()
+
+    @staticmethod
+    def _add_nails(scene: viser.SceneApi, nail_xy: FloatArray) -> viser.BatchedMeshHandle:
+        """Every nail as one instance of one mesh: a single node whatever their number."""
+        vertices, faces = cylinder_mesh(NAIL_RADIUS_M, NAIL_HEIGHT_M, NAIL_SEGMENTS)
+        count = len(nail_xy)
+        positions = np.column_stack([nail_xy, np.zeros(count)]).astype(np.float32)
+        wxyzs = np.tile(np.array([1.0, 0.0, 0.0, 0.0], dtype=np.float32), (count, 1))
+        return scene.add_batched_meshes_simple(
+            "/nails",
+            vertices,
+            faces,
+            batched_wxyzs=wxyzs,
+            batched_positions=positions,
+            batched_colors=NAIL_RGB,
+            lod="off",  # a few dozen triangles: nothing to simplify
+            cast_shadow=False,
+            receive_shadow=False,
+        )
 
     # ----------------------------------------------------------------------------- frames
 
@@ -527,60 +670,72 @@ class SceneNodes:
         """Flash the nail of a reading and label it; a reading no map nail matches is labelled
         where the estimate put it. One label shows at a time, the latest reading's: nails a
         metre apart are closer than their labels are long at the framing distance."""
-        scene = self._require()
-        nail = self._nails.get(event.nail_id)
-        if nail is not None:
-            nail.color = FLASH_RGB.get(event.kind, FLASH_RGB["read"])
-            nail.scale = FLASH_SCALE
-            self._flash_until[event.nail_id] = now + FLASH_S
-            x, y = float(nail.position[0]), float(nail.position[1])
-            key = str(event.nail_id)
+        self._require()
+        nail_id = event.nail_id
+        if 0 <= nail_id < len(self.nail_xy):
+            x, y = (float(v) for v in self.nail_xy[nail_id])
+            self._flash(nail_id, x, y, FLASH_RGB.get(event.kind, FLASH_RGB["read"]), now)
+            key = str(nail_id)
         else:
             x, y = reading_position(event, self._bar_offset_m)
             key = NAIL_LABEL_UNMATCHED
-        if not (math.isfinite(x) and math.isfinite(y)):
+        if not (math.isfinite(x) and math.isfinite(y)) or self._label is None:
             return
-        for other in [k for k in self._label_until if k != key]:
-            del self._label_until[other]
-            self._labels[other].visible = False
-        text = nail_label(event)
-        label = self._labels.get(key)
-        position = (x, y, LABEL_HEIGHT_M)
-        if label is None:
-            name = f"/nail_labels/{key}"
-            label = scene.add_label(
-                name, text, position=position, anchor="bottom-center", font_screen_scale=0.8
-            )
-            self._labels[key] = label
-            self.handles[name] = label
-        else:
-            label.text = text
-            label.position = position
-            label.visible = True
-        self._label_until[key] = now + LABEL_S
+        self._label.text = nail_label(event)
+        self._label.position = (x, y, LABEL_HEIGHT_M)
+        if self._label_key is None:
+            self._label.visible = True
+        self._label_key = key
+        self._label_until = now + LABEL_S
+
+    def _flash(self, nail_id: int, x: float, y: float, rgb: Rgb, now: float) -> None:
+        """Light a nail with its own disc if it is lit already, else a free one, else the one
+        that would go out first."""
+        slot = next((f for f in self._flashes if f.nail_id == nail_id), None)
+        if slot is None:
+            slot = min(self._flashes, key=lambda f: (f.nail_id >= 0, f.until))
+        if slot.nail_id != nail_id:
+            slot.handle.position = (x, y, NAIL_HEIGHT_M * 0.75)
+        slot.handle.color = rgb
+        if slot.nail_id < 0:
+            slot.handle.visible = True
+        slot.nail_id = nail_id
+        slot.until = now + FLASH_S
+
+    @staticmethod
+    def _end_flash(slot: FlashSlot) -> None:
+        if slot.nail_id >= 0:
+            slot.handle.visible = False
+        slot.nail_id = -1
+        slot.until = -math.inf
+
+    def _hide_label(self) -> None:
+        if self._label is not None and self._label_key is not None:
+            self._label.visible = False
+        self._label_key = None
+        self._label_until = -math.inf
 
     def expire(self, now: float) -> None:
-        """End the flashes and hide the labels whose time is up."""
-        for nail_id, until in list(self._flash_until.items()):
-            if now >= until:
-                del self._flash_until[nail_id]
-                nail = self._nails.get(nail_id)
-                if nail is not None:
-                    nail.color = NAIL_RGB
-                    nail.scale = 1.0
-        for key, until in list(self._label_until.items()):
-            if now >= until:
-                del self._label_until[key]
-                label = self._labels.get(key)
-                if label is not None:
-                    label.visible = False
+        """End the flashes and hide the label whose time is up."""
+        for slot in self._flashes:
+            if slot.nail_id >= 0 and now >= slot.until:
+                self._end_flash(slot)
+        if self._label_key is not None and now >= self._label_until:
+            self._hide_label()
+
+    def flash_of(self, nail_id: int) -> viser.CylinderHandle:
+        """The disc that lights a nail now (KeyError if it is not lit)."""
+        for slot in self._flashes:
+            if slot.nail_id == nail_id:
+                return slot.handle
+        raise KeyError(nail_id)
 
     @property
     def flashing(self) -> frozenset[int]:
         """Ids of the nails lit now."""
-        return frozenset(self._flash_until)
+        return frozenset(f.nail_id for f in self._flashes if f.nail_id >= 0)
 
     @property
     def labels_shown(self) -> frozenset[str]:
         """Keys of the nail labels shown now (a nail's id, or ``unmatched``)."""
-        return frozenset(self._label_until)
+        return frozenset() if self._label_key is None else frozenset({self._label_key})

@@ -3,7 +3,8 @@
 One colour per thing shown, chosen apart in hue and lightness so that no two of them read as
 the same on a white floor: the planned path near-black, the true trail green, the estimate
 blue, the wheels' dead reckoning red, the inertial unit's heading orange, the compare twin
-purple. The legend
+purple. The navigation's alarms are the loudest: a vehicle whose guide line is lost, or that
+has stalled, turns red inside a red ring; a degraded line puts an amber ring round it. The legend
 (:func:`server.scene.text.legend_markdown`) is written from these same constants.
 
 Sizes are in metres on the floor. The default camera frames a path of span ``s`` from
@@ -40,6 +41,11 @@ FLASH_RGB: Final[Mapping[str, Rgb]] = {
     "missed": (230, 30, 30),
 }
 
+#: The navigation's alarm (line lost, vehicle stalled): the vehicle's body and its ring.
+ALARM_RGB: Final[Rgb] = (230, 20, 20)
+#: A degraded line: the ring only.
+WARN_RGB: Final[Rgb] = (245, 165, 0)
+
 #: Width of a trail's points, metres: the true trail widest, so that the estimate's points on
 #: top of it leave it showing at their sides.
 TRUE_TRAIL_POINT_M: Final = 0.03
@@ -50,6 +56,10 @@ ARROW_LENGTH_M: Final = 0.8
 ARROW_SHAFT_RADIUS_M: Final = 0.015
 ARROW_HEAD_RADIUS_M: Final = 0.04
 ARROW_HEAD_LENGTH_M: Final = 0.12
+#: The alarm ring round a vehicle, radii on the floor, metres: clear of the body's corners
+#: (0.26 m from the axle) and some ten pixels wide at the framing distance.
+ALARM_RING_INNER_M: Final = 0.32
+ALARM_RING_OUTER_M: Final = 0.42
 
 
 def hex_colour(rgb: Rgb) -> str:

@@ -4,19 +4,19 @@ Every number is read from a frame of :mod:`server.schemas`; a number that is not
 missed nail has no measured offset) shows as a dash. Lengths are shown in millimetres, angles
 in degrees.
 
-The navigation's line state (a ``line`` record, with the alarms it raises) is shown when a
-frame carries one: its fields are written out by name, whatever they are, the state first and
-flagged with ⚠ when it is not ``locked``, and so is any true flag among them (``stalled``).
+The navigation (a frame's ``navigation``: the guide line of nails and the stall watch) is
+written as a driver's display would put it: the line's state first, flagged ⚠ when degraded and
+🛑 when lost, with what the vehicle does about it (``stop``: "stopped, alarm raised",
+``sweep``: "sweeping for the line"), the nails missed in a row and the estimate's σ across the
+path; a stall is flagged 🛑 on its own. :func:`alarm_level` says how loud the scene must be.
 """
 
-import dataclasses
 import math
 from collections.abc import Iterable
-from typing import Any
-
-from pydantic import BaseModel
+from typing import Final, Literal
 
 from server.scene.palette import (
+    ALARM_RGB,
     BODY_RGB,
     COMPARE_GHOST_RGB,
     COMPARE_RGB,
@@ -28,14 +28,20 @@ from server.scene.palette import (
     NAIL_RGB,
     PATH_RGB,
     TRUE_RGB,
+    WARN_RGB,
     Rgb,
     hex_colour,
 )
 from server.schemas import NailFrame, TelemetryFrame
 
 DASH = "—"
-#: The line state in which nothing is wrong.
-LINE_OK = "locked"
+#: What the vehicle does about a lost line (``LineStatus.response``), as a driver reads it.
+RESPONSE_TEXT: Final = {
+    "stop": "stopped, alarm raised",
+    "sweep": "sweeping for the line",
+    "none": "driving on without it",
+}
+AlarmLevel = Literal["alarm", "warn"]
 
 
 def mm(value_m: float | None) -> str:
@@ -59,6 +65,8 @@ LEGEND_ROWS = (
     (BODY_RGB, "■", "vehicle at the true pose"),
     (GHOST_RGB, "■", "ghost at the estimated pose"),
     (NAIL_RGB, "●", "nail (flashes when read)"),
+    (ALARM_RGB, "◯■", "alarm: guide line lost or vehicle stalled (ring, body red)"),
+    (WARN_RGB, "◯", "guide line degraded (ring)"),
     (COMPARE_RGB, "■●", "compare twin: vehicle and true trail"),
     (COMPARE_GHOST_RGB, "■●", "compare twin: ghost and estimate trail"),
 )
@@ -71,72 +79,61 @@ def legend_markdown() -> str:
     return "\n".join(["| | |", "|---|---|", *rows, "", f"nail readings: {flashes}"])
 
 
-def _value_text(name: str, value: Any) -> str:
-    if isinstance(value, bool):
-        return "yes" if value else "no"
-    if isinstance(value, float):
-        if not math.isfinite(value):
-            return DASH
-        if name.endswith("_m"):
-            return f"{value * 1000.0:.1f} mm"
-        if name.endswith("_rad"):
-            return f"{math.degrees(value):.2f} °"
-        if name.endswith("_s"):
-            return f"{value:.1f} s"
-        return f"{value:g}"
-    return str(value)
+def alarm_level(frame: TelemetryFrame) -> AlarmLevel | None:
+    """``alarm`` when the guide line is lost or the vehicle has stalled, ``warn`` when the line
+    is degraded, None when nothing is wrong (or the line is off: no nails are read)."""
+    navigation = frame.navigation
+    if navigation.line.state == "lost" or navigation.stalled:
+        return "alarm"
+    if navigation.line.state == "degraded":
+        return "warn"
+    return None
 
 
-def record_items(record: Any) -> list[tuple[str, Any]]:
-    """The fields of a record by name: a dataclass, a pydantic model or a mapping."""
-    if dataclasses.is_dataclass(record) and not isinstance(record, type):
-        return [(f.name, getattr(record, f.name)) for f in dataclasses.fields(record)]
-    if isinstance(record, BaseModel):
-        return [(name, getattr(record, name)) for name in type(record).model_fields]
-    if isinstance(record, dict):
-        return list(record.items())
-    return [("state", record)]
-
-
-def line_markdown(frame: TelemetryFrame) -> str | None:
-    """The navigation's line state and alarms, when the frame carries them."""
-    line = getattr(frame, "line", None)
-    if line is None:
-        return None
-    items = record_items(line)
-    state = dict(items).get("state")
+def line_markdown(frame: TelemetryFrame) -> str:
+    """The guide line and the stall watch of a frame, alarms first."""
+    navigation = frame.navigation
+    line = navigation.line
     parts: list[str] = []
-    if state is not None:
-        flag = "" if str(state) == LINE_OK else "⚠ "
-        parts.append(f"{flag}line **{state}**")
-    for name, value in items:
-        if name == "state":
-            continue
-        if value is True:
-            parts.append(f"⚠ **{name.replace('_', ' ')}**")
-        else:
-            parts.append(f"{name.replace('_', ' ')} {_value_text(name, value)}")
+    if line.state == "lost":
+        response = RESPONSE_TEXT.get(line.response, line.response)
+        parts.append(f"🛑 line **LOST** — {response}")
+        parts.append(f"since t = {line.since_t_s:.1f} s")
+    elif line.state == "degraded":
+        parts.append("⚠ line **degraded**")
+    elif line.state == "off":
+        parts.append("line **off** (no nail correction)")
+    else:
+        parts.append(f"line **{line.state}**")
+    if line.state != "off":
+        if line.missed_in_row:
+            parts.append(f"{line.missed_in_row} nails missed in a row")
+        parts.append(f"σ across the path {_unsigned_mm(line.cross_sigma_m)}")
+    if navigation.stalled:
+        parts.append("🛑 **STALLED**: no progress along the path")
     return " · ".join(parts)
 
 
+def _unsigned_mm(value_m: float) -> str:
+    return f"{value_m * 1000.0:.1f} mm" if math.isfinite(value_m) else DASH
+
+
 def status_markdown(frame: TelemetryFrame, compare: TelemetryFrame | None = None) -> str:
-    """The loop's state, the simulated time, the speed, the mode, the line state, any injected
-    drift, and the compare twin's mode."""
+    """The loop's state, the simulated time, the speed, the mode, the guide line and the stall
+    watch, any injected drift, and the compare twin's mode and line."""
     parts = [
         f"**{frame.state}**",
         f"t = {frame.t_s:.2f} s",
         f"speed ×{frame.speed:g}",
         f"mode {frame.mode.name}",
     ]
-    lines = [" · ".join(parts)]
-    line = line_markdown(frame)
-    if line is not None:
-        lines.append(line)
+    lines = [" · ".join(parts), line_markdown(frame)]
     drift = frame.faults.gyro_drift
     if drift.active:
         lines.append(f"gyro drift: {drift.bias_dps:+g} °/s, ramp {drift.ramp_dps_per_s:+g} °/s²")
     if compare is not None:
         lines.append(f"{_swatch(COMPARE_RGB, '■')} compare twin: mode {compare.mode.name}")
+        lines.append(f"compare twin: {line_markdown(compare)}")
     return "\n\n".join(lines)
 
 

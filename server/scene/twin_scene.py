@@ -14,6 +14,11 @@ browser's camera back there, and *Follow the vehicle* moves every browser's came
 true vehicle, keeping its distance and angle (a camera's position and its look-at point are
 shifted together), so that a user can still orbit and zoom while it follows.
 
+Alarms. Each render shows the navigation's alarm of the frame it renders
+(:func:`server.scene.text.alarm_level`) on that twin's vehicle: red inside a red ring when the
+guide line is lost or the vehicle stalled, an amber ring when the line is degraded; the status
+pane says it in words.
+
 Rates. :meth:`TwinScene.update` may be called as often as the service likes; it renders at most
 ``rate_hz`` times a second (default 30) and keeps the latest frame of those it skipped, which
 :meth:`TwinScene.flush` renders (call it when the stream goes quiet, e.g. on pause). Trails are
@@ -41,6 +46,7 @@ import viser
 
 from server.scene.nodes import TRAIL_POINTS, FloatArray, Framing, SceneNodes, framing_camera
 from server.scene.panel import Control, OnCommand, Panel
+from server.scene.text import AlarmLevel, alarm_level
 from server.scene_access import SceneGate
 from server.schemas import NailFrame, TelemetryFrame
 from twin import Layout
@@ -283,6 +289,20 @@ class TwinScene:
         """Ids of the nails lit now."""
         return self._nodes.flashing
 
+    def flash_of(self, nail_id: int) -> viser.CylinderHandle:
+        """The disc that lights a nail now (KeyError if it is not lit)."""
+        return self._nodes.flash_of(nail_id)
+
+    @property
+    def nail_positions(self) -> FloatArray:
+        """The drawn nails' positions on the floor, (N, 2), by nail id."""
+        return self._nodes.nail_xy
+
+    def alarm(self, twin: Literal["main", "compare"] = "main") -> AlarmLevel | None:
+        """The alarm a twin's vehicle shows: ``alarm`` (red, with a red ring), ``warn`` (an
+        amber ring) or None."""
+        return (self._nodes.main if twin == "main" else self._nodes.compare).alarm
+
     def _require(self) -> viser.ViserServer:
         if self._server is None:
             raise RuntimeError("the scene is not started: call start() first")
@@ -404,9 +424,11 @@ class TwinScene:
         compare = self._live_compare
         with server.atomic():
             self._nodes.place(frame)
+            self._nodes.main.show_alarm(alarm_level(frame))
             self._nodes.show_compare(compare is not None)
             if compare is not None:
                 self._nodes.compare.place(compare)
+                self._nodes.compare.show_alarm(alarm_level(compare))
             self._panel.follow(frame, now)
             if self._panel.camera_follows:
                 self._follow(server, frame)

@@ -7,7 +7,6 @@ value, run the callbacks with the client in the event); one test sends that mess
 real WebSocket instead.
 """
 
-import dataclasses
 import itertools
 import math
 import socket
@@ -30,15 +29,19 @@ from websockets.typing import Subprotocol
 from server.loop import telemetry_frame
 from server.origin import OriginPolicy
 from server.scene import (
+    ALARM_RGB,
     COMPARE_TIMEOUT_S,
     FLASH_RGB,
     FLASH_S,
     FLASH_SCALE,
+    FLASH_SLOTS,
     HOLD_S,
     LABEL_S,
     NAIL_RGB,
+    WARN_RGB,
     SceneStartError,
     TwinScene,
+    alarm_level,
     framing_camera,
     hex_colour,
     legend_markdown,
@@ -96,9 +99,11 @@ EXPECTED_NODES = {
     "/headings/inertial",
     "/trails/true",
     "/trails/estimate",
-    "/nails/0",
-    "/nails/1",
-    "/nails/2",
+    "/nails",
+    "/nail_label",
+    *(f"/nail_flashes/{k}" for k in range(FLASH_SLOTS)),
+    "/agv/alarm",
+    "/compare/agv/alarm",
 }
 
 
@@ -395,8 +400,11 @@ def test_the_scene_has_every_node(scene: TwinScene) -> None:
     assert set(scene.node_names) >= EXPECTED_NODES
     path = scene.node("/path")
     assert path.points.shape == (4, 2, 3)
-    nail = scene.node("/nails/1")
-    np.testing.assert_allclose(nail.position[:2], NAILS[1])
+    # The nails: one batched node, an instance at each nail.
+    nails = scene.node("/nails")
+    np.testing.assert_allclose(nails.batched_positions[:, :2], NAILS)
+    np.testing.assert_allclose(scene.nail_positions, NAILS)
+    assert not scene.node("/agv/alarm").visible
     # The wheels lie on their sides at the track's half-width; the bar is ahead of the axle.
     left, right = scene.node("/agv/wheel_left"), scene.node("/agv/wheel_right")
     assert left.position[1] == pytest.approx(0.15) and right.position[1] == pytest.approx(-0.15)
@@ -415,8 +423,7 @@ def test_a_new_path_rebuilds_the_path_and_nails_and_clears_the_trails(
         scene.update(frame(0.1 * i, x=0.1 * i))
     assert scene.node("/trails/true").visible
     scene.set_path(layout([(0.0, 0.0), (5.0, 0.0), (5.0, 3.0)], False, [(2.5, 0.0)]))
-    assert "/nails/1" not in scene.node_names and "/nails/2" not in scene.node_names
-    np.testing.assert_allclose(scene.node("/nails/0").position[:2], (2.5, 0.0))
+    np.testing.assert_allclose(scene.node("/nails").batched_positions[:, :2], [(2.5, 0.0)])
     assert scene.node("/path").points.shape == (2, 2, 3)
     assert not scene.node("/trails/true").visible
     assert not scene.node("/trails/estimate").visible
@@ -495,11 +502,15 @@ def test_trails_are_bounded_and_follow_both_poses(
 def test_a_nail_flashes_and_is_labelled(scene: TwinScene, clock: FakeClock) -> None:
     scene.update(frame(0.0))
     scene.nail_event(nail_frame(1, "read", x=2.0, y=0.0, delta_d_m=0.0042, correction_m=-0.0021))
-    nail = scene.node("/nails/1")
-    assert nail.color == FLASH_RGB["read"] and nail.scale == FLASH_SCALE
+    flash = scene.flash_of(1)
+    assert flash.visible and flash.color == FLASH_RGB["read"]
+    assert flash.radius == pytest.approx(FLASH_SCALE * palette.NAIL_RADIUS_M)
+    np.testing.assert_allclose(flash.position[:2], NAILS[1])
     assert scene.flashing == {1}
-    label = scene.node("/nail_labels/1")
-    assert label.visible
+    # The nails themselves stay as they are: lighting one sends one small node, not the map.
+    assert tuple(scene.node("/nails").batched_colors.reshape(-1)) == NAIL_RGB
+    label = scene.node("/nail_label")
+    assert label.visible and scene.labels_shown == {"1"}
     assert "+4.2 mm" in label.text and "-2.1 mm" in label.text
     np.testing.assert_allclose(label.position[:2], NAILS[1])
 
@@ -509,21 +520,56 @@ def test_a_nail_flashes_and_is_labelled(scene: TwinScene, clock: FakeClock) -> N
     clock.advance(FLASH_S * 0.6)
     scene.update(frame(0.2))
     assert scene.flashing == frozenset()
-    assert nail.color == NAIL_RGB and nail.scale == 1.0
+    assert not flash.visible
+    with pytest.raises(KeyError):
+        scene.flash_of(1)
     assert label.visible
     clock.advance(LABEL_S)
     scene.update(frame(0.3))
-    assert not label.visible
+    assert not label.visible and scene.labels_shown == frozenset()
 
     # A missed nail has no Δd.
     scene.nail_event(nail_frame(2, "missed", x=3.0, y=0.0))
-    assert scene.node("/nails/2").color == FLASH_RGB["missed"]
-    assert "Δd —" in scene.node("/nail_labels/2").text
+    assert scene.flash_of(2).color == FLASH_RGB["missed"]
+    assert "Δd —" in label.text and label.visible
     # A reading near no nail of the map (it has no nail position) is labelled where it was
     # read: the estimated bar, 0.15 m ahead of the axle, and Δd to its left.
     scene.nail_event(nail_frame(-1, "unmatched", delta_d_m=0.01, estimate=Pose(0.35, 0.99, 0.0)))
-    np.testing.assert_allclose(scene.node("/nail_labels/unmatched").position[:2], (0.5, 1.0))
+    np.testing.assert_allclose(label.position[:2], (0.5, 1.0))
+    assert scene.labels_shown == {"unmatched"}
     assert scene.flashing == {2}
+
+
+def test_more_nails_lit_at_once_than_discs_take_the_oldest_flash(
+    scene: TwinScene, clock: FakeClock
+) -> None:
+    many = [(0.1 * i, 0.0) for i in range(FLASH_SLOTS + 3)]
+    scene.set_path(layout(TRAPEZOID, True, many))
+    for nail_id in range(FLASH_SLOTS + 3):
+        scene.nail_event(nail_frame(nail_id, "read"))
+        clock.advance(0.01)
+    # The discs are bounded; the latest readings keep theirs.
+    assert scene.flashing == set(range(3, FLASH_SLOTS + 3))
+    np.testing.assert_allclose(scene.flash_of(FLASH_SLOTS + 2).position[:2], many[-1])
+    # A nail read again while lit keeps its disc.
+    scene.nail_event(nail_frame(5, "clipped"))
+    assert scene.flashing == set(range(3, FLASH_SLOTS + 3))
+    assert scene.flash_of(5).color == FLASH_RGB["clipped"]
+    flashes = {n for n in scene.node_names if n.startswith("/nail_flashes/")}
+    assert len(flashes) == FLASH_SLOTS
+
+
+def test_ten_thousand_nails_are_one_node(scene: TwinScene) -> None:
+    nails = [(0.1 * (i % 100), 0.1 * (i // 100)) for i in range(10_000)]
+    before = set(scene.node_names)
+    scene.set_path(layout(TRAPEZOID, True, nails))
+    assert set(scene.node_names) == before
+    assert scene.node("/nails").batched_positions.shape == (10_000, 3)
+    # A map without nails has no nail node.
+    scene.set_path(layout(TRAPEZOID, True, []))
+    assert "/nails" not in scene.node_names
+    scene.nail_event(nail_frame(-1, "unmatched", delta_d_m=0.0))
+    assert scene.labels_shown == {"unmatched"} and scene.flashing == frozenset()
 
 
 def test_charts_and_metrics_follow_the_frames(scene: TwinScene, clock: FakeClock) -> None:
@@ -770,7 +816,7 @@ def test_a_browser_client_gets_the_scene_and_its_actions_reach_on_command(
 ) -> None:
     clock.advance(0.2)
     scene.update(frame(0.0))
-    wanted = {"/agv/body", "/ghost/body", "/path", "/nails/2", "/trails/true"}
+    wanted = {"/agv/body", "/ghost/body", "/path", "/nails", "/trails/true"}
 
     def complete(messages: list[dict[str, Any]]) -> bool:
         names = {m.get("name") for m in messages}
@@ -839,7 +885,9 @@ def test_arrows_and_nails_are_sized_for_the_framing_distance(scene: TwinScene) -
     metres_per_pixel = 2.0 * distance * math.tan(math.radians(75.0) / 2.0) / 1000.0
     arrow = scene.node("/headings/true")
     assert float(np.ptp(arrow.points[..., 0])) / metres_per_pixel > 80
-    assert 2 * scene.node("/nails/0").radius / metres_per_pixel > 10
+    nail_width_m = float(np.ptp(scene.node("/nails").vertices[:, 0]))
+    assert nail_width_m == pytest.approx(2 * palette.NAIL_RADIUS_M)
+    assert nail_width_m / metres_per_pixel > 10
     assert palette.TRUE_TRAIL_POINT_M / metres_per_pixel > 3
 
 
@@ -847,14 +895,16 @@ def test_one_nail_label_shows_at_a_time(scene: TwinScene, clock: FakeClock) -> N
     scene.update(frame(0.0))
     scene.nail_event(nail_frame(0, "read", x=1.0, y=0.0, delta_d_m=0.001))
     scene.nail_event(nail_frame(1, "read", x=2.0, y=0.0, delta_d_m=0.002))
+    label = scene.node("/nail_label")
     assert scene.labels_shown == {"1"}
-    assert not scene.node("/nail_labels/0").visible
-    assert scene.node("/nail_labels/1").visible
+    assert label.visible and "nail 1" in label.text
+    np.testing.assert_allclose(label.position[:2], NAILS[1])
     clock.advance(0.5)
     scene.nail_event(nail_frame(0, "read", x=1.0, y=0.0, delta_d_m=0.003))
     assert scene.labels_shown == {"0"}
-    assert scene.node("/nail_labels/0").visible and not scene.node("/nail_labels/1").visible
-    assert "+3.0 mm" in scene.node("/nail_labels/0").text
+    assert label.visible and "+3.0 mm" in label.text
+    np.testing.assert_allclose(label.position[:2], NAILS[0])
+    assert [n for n in scene.node_names if "label" in n] == ["/nail_label"]
     assert scene.flashing == {0, 1}
 
 
@@ -896,42 +946,87 @@ def test_the_compare_twin_has_its_own_vehicle_ghost_and_trails(
     assert "compare" not in scene.markdown("metrics")
 
 
-@dataclasses.dataclass(frozen=True)
-class LineRecord:
-    """Stands in for the navigation's line record, which frames may carry."""
+def with_navigation(
+    f: TelemetryFrame,
+    state: str,
+    *,
+    stalled: bool = False,
+    missed: int = 0,
+    sigma_m: float = 0.004,
+    since_t_s: float = 0.0,
+    response: str = "none",
+) -> TelemetryFrame:
+    line = LineStatus(state, missed, sigma_m, since_t_s, response, False)
+    return f.model_copy(update={"navigation": Navigation(line=line, stalled=stalled)})
 
-    state: str
-    missed_in_row: int
-    cross_sigma_m: float
-    since_t_s: float
-    stalled: bool
+
+def test_the_line_state_and_its_alarms_are_written_out() -> None:
+    plain = frame(0.0)
+    assert line_markdown(plain) == "line **locked** · σ across the path 4.0 mm"
+    assert alarm_level(plain) is None
+    lost = with_navigation(plain, "lost", missed=3, sigma_m=0.0123, since_t_s=4.5, response="stop")
+    text = line_markdown(lost)
+    assert text.startswith("🛑 line **LOST** — stopped, alarm raised")
+    assert "since t = 4.5 s" in text and "3 nails missed in a row" in text
+    assert "σ across the path 12.3 mm" in text
+    assert alarm_level(lost) == "alarm"
+    sweeping = with_navigation(plain, "lost", response="sweep")
+    assert "sweeping for the line" in line_markdown(sweeping)
+    degraded = with_navigation(plain, "degraded", missed=1)
+    assert line_markdown(degraded).startswith("⚠ line **degraded** · 1 nails missed in a row")
+    assert alarm_level(degraded) == "warn"
+    stalled = with_navigation(plain, "locked", stalled=True)
+    assert "🛑 **STALLED**: no progress along the path" in line_markdown(stalled)
+    assert alarm_level(stalled) == "alarm"
+    off = with_navigation(plain, "off")
+    assert line_markdown(off) == "line **off** (no nail correction)"
+    assert alarm_level(off) is None
 
 
-class FrameWithLine(TelemetryFrame):
-    line: LineRecord
-
-
-def test_the_line_state_and_its_alarms_show_when_the_frame_carries_them(
+def test_a_lost_line_or_a_stall_turns_the_vehicle_red_in_a_red_ring(
     scene: TwinScene, clock: FakeClock
 ) -> None:
-    plain = frame(0.0)
-    assert line_markdown(plain) is None
+    body, ring = scene.node("/agv/body"), scene.node("/agv/alarm")
     clock.advance(0.2)
-    scene.update(plain)
-    assert "line" not in scene.markdown("status")
+    scene.update(frame(0.0))
+    assert not ring.visible and tuple(body.color) == palette.BODY_RGB
+    assert "line **locked**" in scene.markdown("status")
 
-    lost = FrameWithLine(**dict(plain), line=LineRecord("lost", 3, 0.0123, 4.5, True))
-    text = line_markdown(lost)
-    assert text is not None
-    assert "⚠ line **lost**" in text
-    assert "missed in row 3" in text and "cross sigma m 12.3 mm" in text
-    assert "since t s 4.5 s" in text and "⚠ **stalled**" in text
     clock.advance(0.2)
-    scene.update(lost)
-    assert "⚠ line **lost**" in scene.markdown("status")
-    locked = FrameWithLine(**dict(plain), line=LineRecord("locked", 0, 0.002, 9.0, False))
-    assert (line_markdown(locked) or "").startswith("line **locked**")
-    assert "stalled no" in (line_markdown(locked) or "")
+    scene.update(with_navigation(frame(0.2), "degraded", missed=1))
+    assert scene.alarm() == "warn"
+    assert ring.visible and tuple(ring.color) == WARN_RGB and tuple(body.color) == palette.BODY_RGB
+
+    clock.advance(0.2)
+    scene.update(with_navigation(frame(0.4), "lost", missed=3, response="stop"))
+    assert scene.alarm() == "alarm"
+    assert ring.visible and tuple(ring.color) == ALARM_RGB and tuple(body.color) == ALARM_RGB
+    assert "🛑 line **LOST** — stopped, alarm raised" in scene.markdown("status")
+    # The ghost (the estimate) does not take the alarm: the vehicle does.
+    assert tuple(scene.node("/ghost/body").color) == palette.GHOST_RGB
+
+    clock.advance(0.2)
+    scene.update(with_navigation(frame(0.6), "locked", stalled=True))
+    assert scene.alarm() == "alarm" and "STALLED" in scene.markdown("status")
+
+    clock.advance(0.2)
+    scene.update(frame(0.8))
+    assert scene.alarm() is None
+    assert not ring.visible and tuple(body.color) == palette.BODY_RGB
+
+    # The compare twin's vehicle shows its own alarm, and the status its line.
+    clock.advance(0.2)
+    scene.update_compare(with_navigation(compare_frame(1.0, 1.0, 0.3), "lost", response="sweep"))
+    scene.update(frame(1.0))
+    assert scene.alarm("compare") == "alarm" and scene.alarm() is None
+    assert scene.node("/compare/agv/alarm").visible
+    assert "compare twin: 🛑 line **LOST** — sweeping for the line" in scene.markdown("status")
+
+
+def test_the_legend_names_the_alarms() -> None:
+    legend = legend_markdown()
+    assert hex_colour(ALARM_RGB) in legend and "guide line lost or vehicle stalled" in legend
+    assert hex_colour(WARN_RGB) in legend and "guide line degraded" in legend
 
 
 def test_the_view_controls_stay_enabled_when_read_only(
