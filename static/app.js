@@ -6,6 +6,12 @@
 // the store fills from the socket and keeps a scroll-back of the last minutes; a recording
 // fills its own store from GET /api/recordings/{id}/frames, a span at a time around the cursor.
 // They are drawn at most once per animation frame, and only when what they show has changed.
+//
+// The navigation's alarms cannot be missed: a guide line lost (with what the vehicle does
+// about it) or a stalled vehicle, of either twin at the instant shown, and a fault of the
+// simulation loop, fill a red banner that stays on top of the page; the header shows each
+// twin's line state as a badge, and every change of it is a mark on the time axis and a row of
+// the event list.
 "use strict";
 
 const DEG = 180 / Math.PI;
@@ -16,6 +22,11 @@ const PAPER_TABLE3 = {
 };
 const SWITCHES = ["heading_filter", "fuzzy_pid", "nail_correction"];
 const MAX_NAIL_ROWS = 12;
+const MAX_EVENT_ROWS = 12;
+// What the vehicle does about a lost line (navigation.line.response), as a driver reads it.
+const RESPONSE_TEXT = {
+  stop: "stopped, alarm raised", sweep: "sweeping for the line", none: "driving on without it",
+};
 const TABLE_PERIOD_MS = 100; // tables and the seek bar: at most ten times a second
 const PAGE_FRAMES = 5000; // the frames endpoint's largest page
 const RESTART_SLACK_S = 3; // a boot time that moved more than this is another process
@@ -26,7 +37,8 @@ const state = {
   mode: null, preset: null, socket: null, token: null, backoffMs: 500, lastSeq: -1, pathRev: null,
   run: null, boot: null, connected: false, everConnected: false, loopState: null,
   compare: undefined, // null: none runs; undefined: not known (no /api/compare)
-  drift: null, recordings: [], recording: null, playback: null, status: null,
+  drift: null, recordings: [], recording: null, playback: null, status: null, fault: null,
+  alarms: [], // the navigation's alarms at the instant shown: [{twin, what}]
   features: { compare: false, recordings: false },
 };
 
@@ -161,6 +173,11 @@ const FIELDS = [
   ["heading_rms_deg", "heading RMS error, °", "metrics"],
   ["max_cross_track_m", "max cross-track, m", "metrics"],
   ["laps", "laps", "metrics"], ["distance_m", "distance, m", "metrics"],
+  ["line_state", "guide line state", "navigation"],
+  ["missed_in_row", "nails missed in a row", "navigation"],
+  ["cross_sigma_mm", "σ across the path at the bar, mm", "navigation"],
+  ["line_response", "response to a lost line", "navigation"],
+  ["stalled", "stalled (1) or not (0)", "navigation"],
   ["mode", "mode", "state"], ["t_s", "simulated time of the run, s", "state"], ["run", "run", "state"],
 ];
 const CSV_DEFAULT = ["true_x_m", "true_y_m", "estimate_x_m", "estimate_y_m", "heading_error_deg",
@@ -172,6 +189,7 @@ function rowOf(frame) {
   const g = frame.guidance;
   const w = frame.wheels;
   const m = frame.metrics;
+  const nav = frame.navigation;
   return {
     t_s: frame.t_s,
     run: frame.run,
@@ -209,19 +227,13 @@ function rowOf(frame) {
     max_cross_track_m: num(m.max_cross_track_m),
     laps: m.laps,
     distance_m: num(m.distance_m),
-    line: lineOf(frame),
+    line_state: nav.line.state,
+    missed_in_row: nav.line.missed_in_row,
+    cross_sigma_mm: num(nav.line.cross_sigma_m) * 1000,
+    line_since_t_s: nav.line.since_t_s,
+    line_response: nav.line.response,
+    stalled: nav.stalled,
   };
-}
-
-// The navigation's line state, when the frame carries one: {state, text}, else null.
-function lineOf(frame) {
-  const line = frame.line;
-  if (line === undefined || line === null) return null;
-  if (typeof line !== "object") return { state: String(line), text: String(line) };
-  const parts = Object.entries(line)
-    .filter(([key]) => key !== "state")
-    .map(([key, value]) => (value === true ? `⚠ ${key.replace(/_/g, " ")}` : `${key.replace(/_/g, " ")} ${value}`));
-  return { state: String(line.state), text: [`line ${line.state}`, ...parts].join(" · ") };
 }
 
 function nailOf(frame) {
@@ -236,15 +248,30 @@ function nailOf(frame) {
   };
 }
 
-// An event that deserves a mark on the time axis (mode changes come from the rows).
+// How loud a line state is: lost an alarm, degraded a warning, locked good news.
+const LINE_LEVEL = { lost: "alarm", degraded: "warn", locked: "ok" };
+
+// An event that deserves a mark on the time axis and a row of the event list (mode changes
+// come from the rows): {t, twin, kind, text (short, on the charts), detail, level}.
 function markOf(frame) {
-  const d = frame.data || {};
-  let text = null;
+  const d = frame.data;
+  let text = null, detail = "", level = null;
   if (frame.kind === "fault") text = d.active ? `drift ${d.bias_dps} °/s` : "drift cleared";
-  else if (frame.kind === "loop" && d.state === "fault") text = "fault";
+  else if (frame.kind === "loop" && d.state === "fault") {
+    text = "fault"; detail = d.reason || ""; level = "alarm";
+  } else if (frame.kind === "loop" && d.state === "recovered") { text = "recovered"; level = "ok"; }
   else if (frame.kind === "compare") text = d.action === "removed" ? "compare off" : "compare on";
   else if (frame.kind === "sim" && (d.action === "paused" || d.action === "resumed")) text = d.action;
-  return text === null ? null : { t: frame.t_s, twin: frame.twin, kind: frame.kind, text };
+  else if (frame.kind === "line") {
+    text = `line ${d.state}`;
+    detail = [d.reason, d.previous ? `was ${d.previous}` : ""].filter(Boolean).join(", ");
+    level = LINE_LEVEL[d.state] || null;
+  } else if (frame.kind === "stall") {
+    text = d.stalled ? "stalled" : "moving again";
+    detail = `at ${fmt(d.progress_m, 2)} m along the path`;
+    level = d.stalled ? "alarm" : "ok";
+  } else if (frame.kind === "finished") text = "finished";
+  return text === null ? null : { t: frame.t_s, twin: frame.twin, kind: frame.kind, text, detail, level };
 }
 
 // ------------------------------------------------------------------------------ views
@@ -482,6 +509,84 @@ function renderTables(store, t) {
   renderPaper();
   renderReadout(main, compare);
   renderNails(store, t);
+  renderNavigation(main, compare);
+  renderEvents(store, t);
+}
+
+// The line badges, one per twin, and the navigation's alarms for the banner.
+function renderNavigation(main, compare) {
+  for (const [twin, row] of [["main", main], ["compare", compare]]) {
+    const badge = $(`line-${twin}`);
+    setHidden(badge, !row);
+    if (!row) continue;
+    const label = twin === "main" ? "line" : "compare: line";
+    setText(badge, `${label} ${row.line_state}${row.stalled ? " · stalled" : ""}`);
+    setClass(badge, `badge line-${row.line_state}${row.stalled ? " line-stalled" : ""}`);
+    badge.title = `${twin} twin's guide line: ${lineText(row)}`;
+  }
+  const alarms = [];
+  for (const [twin, row] of [["main", main], ["compare", compare]]) {
+    if (!row) continue;
+    const who = `${twin} twin`;
+    if (row.line_state === "lost") {
+      const response = RESPONSE_TEXT[row.line_response] || row.line_response;
+      const why = [
+        row.missed_in_row ? `${row.missed_in_row} nail${row.missed_in_row === 1 ? "" : "s"} missed in a row` : "",
+        `σ across the path ${fmt(row.cross_sigma_mm, 0)} mm`,
+        `since t = ${fmt(row.line_since_t_s, 1)} s`,
+      ].filter(Boolean).join(", ");
+      alarms.push({ twin, what: `${who}: guide line LOST — ${response}`, why, kind: "lost" });
+    }
+    if (row.stalled) {
+      alarms.push({ twin, what: `${who}: STALLED — no progress along the path`, why: "", kind: "stalled" });
+    }
+  }
+  const key = alarms.map((a) => `${a.what}|${a.why}`).join(";");
+  if (key === renderNavigation.key) return;
+  renderNavigation.key = key;
+  state.alarms = alarms;
+  renderAlarm();
+}
+
+// The banner: a fault of the loop, and the navigation's alarms at the instant shown.
+function renderAlarm() {
+  const box = $("alarm");
+  const items = [];
+  if (state.fault) items.push({ what: `simulation fault: ${state.fault} — reset to recover`, why: "", kind: "fault" });
+  items.push(...state.alarms);
+  setHidden(box, !items.length);
+  const key = items.map((i) => `${i.kind}|${i.what}|${i.why}`).join(";") + (state.playback ? "|pb" : "");
+  if (box.dataset.key === key) return;
+  box.dataset.key = key;
+  setText(box, "");
+  for (const item of items) {
+    const line = document.createElement("p");
+    line.className = `alarm-${item.kind}`;
+    const what = document.createElement("b");
+    what.textContent = `⚠ ${item.what}`;
+    line.appendChild(what);
+    if (item.why) line.append(` (${item.why})`);
+    if (state.playback && item.kind !== "fault") line.append(" — in the recording played");
+    box.appendChild(line);
+  }
+  renderHealth();
+}
+
+// The latest events up to the instant shown: mode changes, faults, the line, stalls, …
+function renderEvents(store, t) {
+  const body = document.querySelector("#events tbody");
+  const shown = store.marksIn(-Infinity, t).slice(-MAX_EVENT_ROWS).reverse();
+  const key = shown.map((m) => `${m.t}|${m.twin}|${m.text}`).join(";");
+  if (body.dataset.key === key) return;
+  body.dataset.key = key;
+  setText(body, "");
+  for (const m of shown) {
+    const row = body.insertRow();
+    row.className = `twin-${m.twin || "main"}${m.level ? ` level-${m.level}` : ""}`;
+    row.dataset.kind = m.kind;
+    [fmt(m.t, 2), m.twin || "–", m.kind, m.detail ? `${m.text}: ${m.detail}` : m.text]
+      .forEach((text) => { row.insertCell().textContent = text; });
+  }
 }
 
 function renderPaper() {
@@ -505,8 +610,20 @@ const READOUT = [
   ["Ki left / right", (r) => `${fmt(r.left_ki, 3)} / ${fmt(r.right_ki, 3)}`],
   ["Kd left / right", (r) => `${fmt(r.left_kd, 3)} / ${fmt(r.right_kd, 3)}`],
   ["v, ω commanded", (r) => `${fmt(r.v_cmd_m_s, 2)} m/s, ${fmt(r.omega_cmd_rad_s, 2)} rad/s`],
-  ["line", (r) => (r.line ? r.line.text : "–")],
+  ["guide line", (r) => lineText(r)],
+  ["stalled", (r) => (r.stalled ? "STALLED" : "no")],
 ];
+
+// A row's guide line in words: its state, what is done about a lost one, misses and σ.
+function lineText(r) {
+  const parts = [r.line_state];
+  if (r.line_state === "lost") parts.push(RESPONSE_TEXT[r.line_response] || r.line_response);
+  if (r.line_state !== "off") {
+    if (r.missed_in_row) parts.push(`${r.missed_in_row} missed in a row`);
+    parts.push(`σ⊥ ${fmt(r.cross_sigma_mm, 1)} mm`);
+  }
+  return parts.join(" · ");
+}
 
 function renderReadout(main, compare) {
   const body = document.querySelector("#readout tbody");
@@ -581,9 +698,10 @@ function renderHealth() {
   setText(conn, state.connected ? "live" : state.everConnected ? "disconnected" : "connecting…");
   setClass(conn, `badge ${state.connected ? "on" : "off"}`);
   setHidden($("stale"), state.connected || !state.everConnected);
-  const title = `agv-twin — ${shown}${state.playback ? " · playback" : ""}`;
+  const alarm = state.alarms.length ? ` · ${state.alarms.map((a) => (a.kind === "lost" ? "LINE LOST" : "STALLED")).join(", ")}` : "";
+  const title = `agv-twin — ${shown}${state.playback ? " · playback" : ""}${alarm}`;
   if (document.title !== title) document.title = title;
-  setFavicon(shown);
+  setFavicon(state.alarms.length ? "fault" : shown);
 }
 
 const FAVICON_COLOURS = { running: "#1f8a4c", paused: "#b7791f", fault: "#c53030" };
@@ -596,8 +714,10 @@ function setFavicon(shown) {
 }
 
 function renderFault(reason) {
-  setHidden($("fault"), !reason);
-  setText($("fault"), reason ? `fault: ${reason} — reset to recover` : "");
+  const fault = reason || null;
+  if (state.fault === fault) return;
+  state.fault = fault;
+  renderAlarm();
 }
 
 function renderDrift(drift) {
@@ -612,15 +732,6 @@ function renderDrift(drift) {
   for (const [id, value] of [["drift-bias", drift ? drift.bias_dps : 0], ["drift-ramp", drift ? drift.ramp_dps_per_s : 0]]) {
     if (document.activeElement !== $(id)) $(id).value = String(value);
   }
-}
-
-function renderLine(line) {
-  const badge = $("line-state");
-  setHidden(badge, !line);
-  if (!line) return;
-  setText(badge, `line ${line.state}`);
-  setClass(badge, `badge ${line.state === "locked" ? "on" : "line-alarm"}`);
-  badge.title = line.text;
 }
 
 function renderPath(path) {
@@ -661,7 +772,6 @@ function onMainTelemetry(frame) {
   if (!state.mode || state.mode.name !== frame.mode.name
       || SWITCHES.some((k) => state.mode[k] !== frame.mode[k])) renderMode(frame.mode);
   renderDrift(frame.faults.gyro_drift);
-  renderLine(lineOf(frame));
   if (frame.state !== "fault") renderFault(null);
   if (state.pathRev !== null && frame.path_rev !== state.pathRev) refreshPath();
 }
@@ -678,12 +788,19 @@ function onNail(frame) {
 }
 
 function onEvent(frame) {
-  if (frame.kind === "fault" || frame.kind === "loop") renderFault(frame.data && frame.data.reason);
+  onLoopEvent(frame);
   if (frame.kind === "path") refreshPath();
   if (frame.kind === "compare") refreshCompare();
   if (frame.kind === "recording") refreshRecordings();
   const mark = markOf(frame);
   if (mark) live.addMark(mark);
+}
+
+// The loop's health, for the banner: a fault until it recovers.
+function onLoopEvent(frame) {
+  const d = frame.data;
+  if (frame.kind === "loop" && d.state === "fault") renderFault(d.reason || "the twin failed");
+  else if (frame.kind === "loop" && d.state === "recovered") renderFault(null);
 }
 
 function onHello(frame) {
@@ -1050,6 +1167,7 @@ async function loadSpan(from, to) {
 // ------------------------------------------------------------------------------ timeline
 
 function renderTimelineState() {
+  renderAlarm(); // it says whether its alarms are the recording's
   setText($("tl-play"), cursor.playing ? "pause" : "play");
   setText($("tl-live"), state.playback ? "back to live" : "live");
   $("tl-live").disabled = !state.playback && cursor.following;

@@ -3,7 +3,8 @@
 //
 // A chart draws its series (a field of one twin's rows), bands (a centre field ± k·σ field),
 // the nail readings as ticks on the time axis and the marks (mode changes, events) as dashed
-// lines. Its vertical scale is fixed (±half-range) or fitted to what is shown. A span with
+// lines, coloured by their level (the navigation's alarms red, warnings amber, recoveries
+// green). Its vertical scale is fixed (±half-range) or fitted to what is shown. A span with
 // more samples than the canvas has pixel columns is drawn decimated: per column, the line
 // from the column's first value through its minimum and maximum to its last, which keeps
 // every spike a pixel wide instead of skipping it.
@@ -13,6 +14,8 @@ const NAIL_COLOURS = {
   read: "#b7791f", ambiguous: "#d69e2e", clipped: "#dd6b20", unmatched: "#9f40c0", missed: "#c53030",
 };
 const MARK_COLOUR = "#4a5568";
+// A mark's colour by its level: the navigation's alarms red, warnings amber, recoveries green.
+const MARK_COLOURS = { alarm: "#c53030", warn: "#b7791f", ok: "#1f8a4c" };
 const PLOT = { left: 52, right: 10, top: 8, bottom: 30 };
 
 class TimeChart {
@@ -85,8 +88,8 @@ class TimeChart {
     for (const band of this.bands) this.band(ctx, store, band, t0, now, x, y, plotW);
     for (const s of this.series) this.line(ctx, store, s, t0, now, x, y, plotW);
     ctx.restore();
-    this.offScale(ctx, store, t0, now, lo, hi, w, plotH);
-    this.markers(ctx, store, t0, now, x, plotH, w);
+    const labelsAt = this.offScale(ctx, store, t0, now, lo, hi, w, plotH);
+    this.markers(ctx, store, t0, now, x, plotH, w, labelsAt);
     if (now < t1 - 1e-9) {
       const xx = Math.round(x(now)) + 0.5;
       ctx.strokeStyle = "#1d2330"; ctx.lineWidth = 1;
@@ -96,6 +99,7 @@ class TimeChart {
   }
 
   // A series whose latest shown value lies outside the scale: its value, at that edge.
+  // Returns the height below those written at the top, where the marks' labels can go.
   offScale(ctx, store, t0, t1, lo, hi, w, plotH) {
     let above = PLOT.top + 10, below = PLOT.top + plotH - 4;
     for (const s of this.series) {
@@ -113,6 +117,7 @@ class TimeChart {
       if (v > hi) above += 12; else below -= 12;
       ctx.font = "11px system-ui, sans-serif";
     }
+    return above;
   }
 
   // The vertical range: the fixed one, or what the shown samples span (with a margin).
@@ -247,18 +252,21 @@ class TimeChart {
     ctx.setLineDash([]);
   }
 
-  markers(ctx, store, t0, t1, x, plotH, w) {
+  markers(ctx, store, t0, t1, x, plotH, w, labelsAt = PLOT.top + 10) {
     const axis = PLOT.top + plotH;
     for (const mark of store.marksIn(t0, t1)) {
       const xx = Math.round(x(mark.t)) + 0.5;
-      ctx.strokeStyle = MARK_COLOUR; ctx.lineWidth = 1; ctx.setLineDash([3, 3]);
+      const colour = MARK_COLOURS[mark.level] || MARK_COLOUR;
+      ctx.strokeStyle = colour; ctx.lineWidth = mark.level === "alarm" ? 2 : 1; ctx.setLineDash([3, 3]);
       ctx.beginPath(); ctx.moveTo(xx, PLOT.top); ctx.lineTo(xx, axis); ctx.stroke();
       ctx.setLineDash([]);
       if (this.labels) {
-        ctx.fillStyle = MARK_COLOUR;
+        ctx.fillStyle = colour;
         const text = mark.text;
         const tw = ctx.measureText(text).width;
-        ctx.fillText(text, Math.min(xx + 3, w - PLOT.right - tw), PLOT.top + 10);
+        // Right of its line, or left of it where the plot ends.
+        const tx = xx + 3 + tw <= w - PLOT.right ? xx + 3 : xx - 3 - tw;
+        ctx.fillText(text, Math.max(PLOT.left, tx), labelsAt);
       }
     }
     for (const nail of store.nailsIn(t0, t1)) {

@@ -6,9 +6,10 @@ in degrees.
 
 The navigation (a frame's ``navigation``: the guide line of nails and the stall watch) is
 written as a driver's display would put it: the line's state first, flagged ⚠ when degraded and
-🛑 when lost, with what the vehicle does about it (``stop``: "stopped, alarm raised",
+in capitals when lost, with what the vehicle does about it (``stop``: "stopped, alarm raised",
 ``sweep``: "sweeping for the line"), the nails missed in a row and the estimate's σ across the
-path; a stall is flagged 🛑 on its own. :func:`alarm_level` says how loud the scene must be.
+path; a stall is flagged on its own. (⚠ is in the fonts every desktop has; an emoji may not be.)
+:func:`alarm_level` says how loud the scene must be.
 """
 
 import math
@@ -97,7 +98,7 @@ def line_markdown(frame: TelemetryFrame) -> str:
     parts: list[str] = []
     if line.state == "lost":
         response = RESPONSE_TEXT.get(line.response, line.response)
-        parts.append(f"🛑 line **LOST** — {response}")
+        parts.append(f"⚠ line **LOST** — {response}")
         parts.append(f"since t = {line.since_t_s:.1f} s")
     elif line.state == "degraded":
         parts.append("⚠ line **degraded**")
@@ -107,10 +108,11 @@ def line_markdown(frame: TelemetryFrame) -> str:
         parts.append(f"line **{line.state}**")
     if line.state != "off":
         if line.missed_in_row:
-            parts.append(f"{line.missed_in_row} nails missed in a row")
+            nails = "nail" if line.missed_in_row == 1 else "nails"
+            parts.append(f"{line.missed_in_row} {nails} missed in a row")
         parts.append(f"σ across the path {_unsigned_mm(line.cross_sigma_m)}")
     if navigation.stalled:
-        parts.append("🛑 **STALLED**: no progress along the path")
+        parts.append("⚠ **STALLED**: no progress along the path")
     return " · ".join(parts)
 
 

@@ -143,3 +143,26 @@ def _defaults(service: Service) -> None:
             if recording["state"] == "recording":
                 stop = service.http.post(f"/api/recordings/{recording['id']}/stop")
                 assert stop.status_code == 200
+
+
+#: A straight run of 14 m with a nail every metre on the map, three of them gone from the
+#: floor (tests/twin/test_line.py's gap): the line is lost at the third missing nail, some 13 s
+#: in, the vehicle stops with the alarm raised, and 20 s later it is reported stalled.
+LINE_GAP_SCENARIO: dict[str, Any] = {
+    "path": {"waypoints": [[0.0, 0.0], [14.0, 0.0]], "closed": False},
+    "nails": {"nails": [{"x_m": 0.5 + i, "y_m": 0.0, "removed": 4 <= i <= 6} for i in range(13)]},
+    "nail_navigation": {"on_lost": "stop"},
+}
+
+
+@pytest.fixture
+def line_gap(service: Service) -> Iterator[Service]:
+    """The service with :data:`LINE_GAP_SCENARIO` loaded, paused at its start (resume it)
+    with the speed at 8×; the defaults again afterwards."""
+    assert service.http.post("/api/sim/pause").status_code == 200
+    assert service.http.put("/api/scenario", json=LINE_GAP_SCENARIO).status_code == 200
+    assert service.http.put("/api/sim/speed", json={"speed": 8.0}).status_code == 200
+    try:
+        yield service
+    finally:
+        assert service.http.put("/api/scenario", json={}).status_code == 200

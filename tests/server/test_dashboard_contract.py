@@ -8,8 +8,7 @@ frame.headings`` then ``h.true_rad``), calls that pass the frame or part of it o
 (``renderMetrics(frame.metrics)``, then ``m.mean_abs_x_dev_m`` in it), and indexing by a
 variable that runs over a constant list of names (``SWITCHES.some((k) => … frame.mode[k])``).
 Each path found must exist in the JSON Schema of that frame type, as ``GET /api/schema/ws``
-publishes it, except below the fields the dashboard reads only when a frame carries them
-(:data:`WHEN_PRESENT`), each read behind a check that it is there.
+publishes it. An event's ``data`` is an open object: any key below it passes.
 """
 
 import re
@@ -31,12 +30,6 @@ FRAME_MODELS = {
     "event": "EventFrame",
     "ack": "AckFrame",
     "error": "ErrorFrame",
-}
-
-#: Fields that frames may carry later (the navigation's line state, ``Snapshot.line``): the
-#: dashboard shows them when they are there, and each is read behind the guard given.
-WHEN_PRESENT = {
-    ("telemetry", ("line",)): "if (line === undefined || line === null) return null;",
 }
 
 IDENT = r"[A-Za-z_$][\w$]*"
@@ -153,20 +146,13 @@ def has_path(schema: dict[str, Any], node: dict[str, Any], path: tuple[str, ...]
     return node.get("type") == "object" and node.get("additionalProperties") is True
 
 
-def when_present(kind: str, path: tuple[str, ...]) -> bool:
-    return any(kind == k and path[: len(prefix)] == prefix for (k, prefix) in WHEN_PRESENT)
-
-
 def missing(reads: set[tuple[str, tuple[str, ...]]]) -> list[str]:
     schema = ws_json_schema()
     return sorted(
         f"{kind}: {'.'.join(path)}"
         for kind, path in reads
-        if not when_present(kind, path)
-        and (
-            kind not in FRAME_MODELS
-            or not has_path(schema, schema["$defs"][FRAME_MODELS[kind]], path)
-        )
+        if kind not in FRAME_MODELS
+        or not has_path(schema, schema["$defs"][FRAME_MODELS[kind]], path)
     )
 
 
@@ -203,15 +189,26 @@ def test_every_frame_field_the_dashboard_reads_is_in_the_schema() -> None:
     assert missing(reads) == []
 
 
-def test_fields_read_only_when_present_are_guarded() -> None:
-    source = "\n".join(p.read_text(encoding="utf-8") for p in sorted(STATIC.glob("*.js")))
+def test_the_navigation_the_dashboard_shows_is_read_from_the_schemas_fields() -> None:
+    """The guide line and the stall watch (the badges, the banner, the CSV) and the events
+    that mark their changes."""
     reads = dashboard_reads()
-    for (kind, prefix), guard in WHEN_PRESENT.items():
-        assert (kind, prefix) in reads, f"{kind}: {prefix} is no longer read: drop it here"
-        assert guard in source
-    # Anything else missing from the schema is still caught.
-    assert missing({("telemetry", ("lines",)), ("telemetry", ("line", "state"))}) == [
-        "telemetry: lines"
+    for path in (
+        ("navigation", "line", "state"),
+        ("navigation", "line", "missed_in_row"),
+        ("navigation", "line", "cross_sigma_m"),
+        ("navigation", "line", "since_t_s"),
+        ("navigation", "line", "response"),
+        ("navigation", "stalled"),
+    ):
+        assert ("telemetry", path) in reads, path
+    for key in ("state", "previous", "reason", "stalled", "progress_m"):
+        assert ("event", ("data", key)) in reads, key
+    assert missing(reads) == []
+    # A field the schema lacks is still caught, below navigation too.
+    assert missing({("telemetry", ("lines",)), ("telemetry", ("navigation", "line", "lost"))}) == [
+        "telemetry: lines",
+        "telemetry: navigation.line.lost",
     ]
 
 
@@ -225,6 +222,9 @@ def test_fields_read_only_when_present_are_guarded() -> None:
         ('"nail_correction"]', '"nail_fix"]', "telemetry: mode.nail_fix"),
         ("frame.delta_d_m === null", "frame.delta_m === null", "nail: delta_m"),
         ("drift.bias_dps", "drift.bias", "telemetry: faults.gyro_drift.bias"),
+        ("nav.line.state", "nav.line.status", "telemetry: navigation.line.status"),
+        ("nav.stalled", "nav.stall", "telemetry: navigation.stall"),
+        ("frame.navigation;", "frame.guide;", "telemetry: guide.line.state"),
     ],
 )
 def test_a_field_renamed_in_the_dashboard_is_caught(old: str, new: str, reported: str) -> None:

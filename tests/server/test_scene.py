@@ -966,17 +966,17 @@ def test_the_line_state_and_its_alarms_are_written_out() -> None:
     assert alarm_level(plain) is None
     lost = with_navigation(plain, "lost", missed=3, sigma_m=0.0123, since_t_s=4.5, response="stop")
     text = line_markdown(lost)
-    assert text.startswith("🛑 line **LOST** — stopped, alarm raised")
+    assert text.startswith("⚠ line **LOST** — stopped, alarm raised")
     assert "since t = 4.5 s" in text and "3 nails missed in a row" in text
     assert "σ across the path 12.3 mm" in text
     assert alarm_level(lost) == "alarm"
     sweeping = with_navigation(plain, "lost", response="sweep")
     assert "sweeping for the line" in line_markdown(sweeping)
     degraded = with_navigation(plain, "degraded", missed=1)
-    assert line_markdown(degraded).startswith("⚠ line **degraded** · 1 nails missed in a row")
+    assert line_markdown(degraded).startswith("⚠ line **degraded** · 1 nail missed in a row")
     assert alarm_level(degraded) == "warn"
     stalled = with_navigation(plain, "locked", stalled=True)
-    assert "🛑 **STALLED**: no progress along the path" in line_markdown(stalled)
+    assert "⚠ **STALLED**: no progress along the path" in line_markdown(stalled)
     assert alarm_level(stalled) == "alarm"
     off = with_navigation(plain, "off")
     assert line_markdown(off) == "line **off** (no nail correction)"
@@ -1001,7 +1001,7 @@ def test_a_lost_line_or_a_stall_turns_the_vehicle_red_in_a_red_ring(
     scene.update(with_navigation(frame(0.4), "lost", missed=3, response="stop"))
     assert scene.alarm() == "alarm"
     assert ring.visible and tuple(ring.color) == ALARM_RGB and tuple(body.color) == ALARM_RGB
-    assert "🛑 line **LOST** — stopped, alarm raised" in scene.markdown("status")
+    assert "⚠ line **LOST** — stopped, alarm raised" in scene.markdown("status")
     # The ghost (the estimate) does not take the alarm: the vehicle does.
     assert tuple(scene.node("/ghost/body").color) == palette.GHOST_RGB
 
@@ -1020,7 +1020,7 @@ def test_a_lost_line_or_a_stall_turns_the_vehicle_red_in_a_red_ring(
     scene.update(frame(1.0))
     assert scene.alarm("compare") == "alarm" and scene.alarm() is None
     assert scene.node("/compare/agv/alarm").visible
-    assert "compare twin: 🛑 line **LOST** — sweeping for the line" in scene.markdown("status")
+    assert "compare twin: ⚠ line **LOST** — sweeping for the line" in scene.markdown("status")
 
 
 def test_the_legend_names_the_alarms() -> None:
