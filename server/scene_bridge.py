@@ -1,11 +1,15 @@
 """The viser scene beside the service: frames in, GUI commands out.
 
-The loop hands the bridge every frame of its first twin (:meth:`SimLoop.add_observer`), as the
-models of :mod:`server.schemas`, on the event loop's thread; the bridge redraws the scene's
-layout (path, nails, vehicle) when the path revision changes and passes telemetry and nail
-frames on. GUI callbacks arrive on viser's threads and go back through
-:meth:`SimLoop.submit_threadsafe`, the same queue and validation as REST: the scene never
-touches a twin.
+The loop hands the bridge its frames, as the models of :mod:`server.schemas`, on the event
+loop's thread: every twin's, where the loop has taps (``add_tap(tap)``, each frame of every
+twin with its JSON text), else the main twin's (:meth:`SimLoop.add_observer`). The bridge
+redraws the scene's layout (path, nails, vehicle) when the path revision of the main twin (the
+loop's first) changes, and passes its telemetry and nail frames on; the layout's nails are one
+batched node, so that even a map of :data:`twin.MAX_NAILS` nails is drawn in one call on this
+thread. Telemetry of any other twin is the compare twin's, shown beside it; its nail readings
+are not labelled (it passes the same nails a moment apart). GUI callbacks arrive on viser's
+threads and go back through :meth:`SimLoop.submit_threadsafe`, the same queue and validation
+as REST: the scene never touches a twin.
 """
 
 import logging
@@ -38,6 +42,7 @@ class SceneBridge:
 
     def __init__(self, settings: ServerSettings, loop: SimLoop) -> None:
         self._loop = loop
+        self._main = loop.twin_names[0]
         self._path_rev = -1
         self.scene = TwinScene(
             settings.host,
@@ -55,7 +60,11 @@ class SceneBridge:
 
     def start(self) -> None:
         self.scene.start()
-        self._loop.add_observer(self.on_frame)
+        add_tap = getattr(self._loop, "add_tap", None)
+        if callable(add_tap):
+            add_tap(lambda frame, _text: self.on_frame(frame))
+        else:
+            self._loop.add_observer(self.on_frame)
 
     def stop(self) -> None:
         self.scene.stop()
@@ -65,6 +74,10 @@ class SceneBridge:
         return self.scene.url
 
     def on_frame(self, frame: ObservedFrame) -> None:
+        if frame.twin != self._main:
+            if isinstance(frame, TelemetryFrame) and self.scene.started:
+                self.scene.update_compare(frame)
+            return
         if isinstance(frame, TelemetryFrame):
             if frame.path_rev != self._path_rev:
                 self.scene.set_path(self._loop.layout)

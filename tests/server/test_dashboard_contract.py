@@ -8,7 +8,7 @@ frame.headings`` then ``h.true_rad``), calls that pass the frame or part of it o
 (``renderMetrics(frame.metrics)``, then ``m.mean_abs_x_dev_m`` in it), and indexing by a
 variable that runs over a constant list of names (``SWITCHES.some((k) => … frame.mode[k])``).
 Each path found must exist in the JSON Schema of that frame type, as ``GET /api/schema/ws``
-publishes it.
+publishes it. An event's ``data`` is an open object: any key below it passes.
 """
 
 import re
@@ -179,9 +179,37 @@ def test_every_frame_field_the_dashboard_reads_is_in_the_schema() -> None:
         ("nail", ("delta_d_m",)),
         ("event", ("data", "reason")),
         ("error", ("detail",)),
+        ("telemetry", ("filter", "p_heading_rad2")),
+        ("telemetry", ("filter", "innovation_variance_rad2")),
+        ("telemetry", ("wheels", "left", "kp")),
+        ("nail", ("twin",)),
+        ("hello", ("status", "speed")),
     ):
         assert expected in reads, f"{expected} not found among {sorted(reads)}"
     assert missing(reads) == []
+
+
+def test_the_navigation_the_dashboard_shows_is_read_from_the_schemas_fields() -> None:
+    """The guide line and the stall watch (the badges, the banner, the CSV) and the events
+    that mark their changes."""
+    reads = dashboard_reads()
+    for path in (
+        ("navigation", "line", "state"),
+        ("navigation", "line", "missed_in_row"),
+        ("navigation", "line", "cross_sigma_m"),
+        ("navigation", "line", "since_t_s"),
+        ("navigation", "line", "response"),
+        ("navigation", "stalled"),
+    ):
+        assert ("telemetry", path) in reads, path
+    for key in ("state", "previous", "reason", "stalled", "progress_m"):
+        assert ("event", ("data", key)) in reads, key
+    assert missing(reads) == []
+    # A field the schema lacks is still caught, below navigation too.
+    assert missing({("telemetry", ("lines",)), ("telemetry", ("navigation", "line", "lost"))}) == [
+        "telemetry: lines",
+        "telemetry: navigation.line.lost",
+    ]
 
 
 @pytest.mark.parametrize(
@@ -194,6 +222,9 @@ def test_every_frame_field_the_dashboard_reads_is_in_the_schema() -> None:
         ('"nail_correction"]', '"nail_fix"]', "telemetry: mode.nail_fix"),
         ("frame.delta_d_m === null", "frame.delta_m === null", "nail: delta_m"),
         ("drift.bias_dps", "drift.bias", "telemetry: faults.gyro_drift.bias"),
+        ("nav.line.state", "nav.line.status", "telemetry: navigation.line.status"),
+        ("nav.stalled", "nav.stall", "telemetry: navigation.stall"),
+        ("frame.navigation;", "frame.guide;", "telemetry: guide.line.state"),
     ],
 )
 def test_a_field_renamed_in_the_dashboard_is_caught(old: str, new: str, reported: str) -> None:

@@ -7,6 +7,7 @@ value, run the callbacks with the client in the event); one test sends that mess
 real WebSocket instead.
 """
 
+import itertools
 import math
 import socket
 import threading
@@ -28,18 +29,29 @@ from websockets.typing import Subprotocol
 from server.loop import telemetry_frame
 from server.origin import OriginPolicy
 from server.scene import (
+    ALARM_RGB,
+    COMPARE_TIMEOUT_S,
     FLASH_RGB,
     FLASH_S,
     FLASH_SCALE,
+    FLASH_SLOTS,
     HOLD_S,
     LABEL_S,
     NAIL_RGB,
+    WARN_RGB,
     SceneStartError,
     TwinScene,
+    alarm_level,
+    framing_camera,
+    hex_colour,
+    legend_markdown,
+    line_markdown,
+    palette,
     path_segments,
     yaw_to_wxyz,
 )
 from server.scene_access import SceneGate
+from server.scene_bridge import SceneBridge
 from server.schemas import (
     FaultState,
     Guidance,
@@ -51,6 +63,7 @@ from server.schemas import (
     TelemetryFrame,
     Wheels,
 )
+from server.settings import ServerSettings
 from twin import (
     FilterState,
     Layout,
@@ -86,9 +99,11 @@ EXPECTED_NODES = {
     "/headings/inertial",
     "/trails/true",
     "/trails/estimate",
-    "/nails/0",
-    "/nails/1",
-    "/nails/2",
+    "/nails",
+    "/nail_label",
+    *(f"/nail_flashes/{k}" for k in range(FLASH_SLOTS)),
+    "/agv/alarm",
+    "/compare/agv/alarm",
 }
 
 
@@ -150,6 +165,7 @@ def layout(
 
 
 ORIGIN = Pose(0.0, 0.0, 0.0)
+LOCKED = LineStatus("locked", 0, 0.004, 0.0, "none", False)
 WHEEL = WheelState(0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.1, 0.0)
 
 
@@ -223,17 +239,7 @@ def frame(
             laps=2,
             distance_m=3.5,
         ),
-        navigation=Navigation(
-            line=LineStatus(
-                state="locked",
-                missed_in_row=0,
-                cross_sigma_m=0.004,
-                since_t_s=0.0,
-                response="none",
-                window_open=False,
-            ),
-            stalled=False,
-        ),
+        navigation=Navigation(line=LOCKED, stalled=False),
     )
 
 
@@ -394,8 +400,11 @@ def test_the_scene_has_every_node(scene: TwinScene) -> None:
     assert set(scene.node_names) >= EXPECTED_NODES
     path = scene.node("/path")
     assert path.points.shape == (4, 2, 3)
-    nail = scene.node("/nails/1")
-    np.testing.assert_allclose(nail.position[:2], NAILS[1])
+    # The nails: one batched node, an instance at each nail.
+    nails = scene.node("/nails")
+    np.testing.assert_allclose(nails.batched_positions[:, :2], NAILS)
+    np.testing.assert_allclose(scene.nail_positions, NAILS)
+    assert not scene.node("/agv/alarm").visible
     # The wheels lie on their sides at the track's half-width; the bar is ahead of the axle.
     left, right = scene.node("/agv/wheel_left"), scene.node("/agv/wheel_right")
     assert left.position[1] == pytest.approx(0.15) and right.position[1] == pytest.approx(-0.15)
@@ -414,8 +423,7 @@ def test_a_new_path_rebuilds_the_path_and_nails_and_clears_the_trails(
         scene.update(frame(0.1 * i, x=0.1 * i))
     assert scene.node("/trails/true").visible
     scene.set_path(layout([(0.0, 0.0), (5.0, 0.0), (5.0, 3.0)], False, [(2.5, 0.0)]))
-    assert "/nails/1" not in scene.node_names and "/nails/2" not in scene.node_names
-    np.testing.assert_allclose(scene.node("/nails/0").position[:2], (2.5, 0.0))
+    np.testing.assert_allclose(scene.node("/nails").batched_positions[:, :2], [(2.5, 0.0)])
     assert scene.node("/path").points.shape == (2, 2, 3)
     assert not scene.node("/trails/true").visible
     assert not scene.node("/trails/estimate").visible
@@ -494,11 +502,15 @@ def test_trails_are_bounded_and_follow_both_poses(
 def test_a_nail_flashes_and_is_labelled(scene: TwinScene, clock: FakeClock) -> None:
     scene.update(frame(0.0))
     scene.nail_event(nail_frame(1, "read", x=2.0, y=0.0, delta_d_m=0.0042, correction_m=-0.0021))
-    nail = scene.node("/nails/1")
-    assert nail.color == FLASH_RGB["read"] and nail.scale == FLASH_SCALE
+    flash = scene.flash_of(1)
+    assert flash.visible and flash.color == FLASH_RGB["read"]
+    assert flash.radius == pytest.approx(FLASH_SCALE * palette.NAIL_RADIUS_M)
+    np.testing.assert_allclose(flash.position[:2], NAILS[1])
     assert scene.flashing == {1}
-    label = scene.node("/nail_labels/1")
-    assert label.visible
+    # The nails themselves stay as they are: lighting one sends one small node, not the map.
+    assert tuple(scene.node("/nails").batched_colors.reshape(-1)) == NAIL_RGB
+    label = scene.node("/nail_label")
+    assert label.visible and scene.labels_shown == {"1"}
     assert "+4.2 mm" in label.text and "-2.1 mm" in label.text
     np.testing.assert_allclose(label.position[:2], NAILS[1])
 
@@ -508,21 +520,56 @@ def test_a_nail_flashes_and_is_labelled(scene: TwinScene, clock: FakeClock) -> N
     clock.advance(FLASH_S * 0.6)
     scene.update(frame(0.2))
     assert scene.flashing == frozenset()
-    assert nail.color == NAIL_RGB and nail.scale == 1.0
+    assert not flash.visible
+    with pytest.raises(KeyError):
+        scene.flash_of(1)
     assert label.visible
     clock.advance(LABEL_S)
     scene.update(frame(0.3))
-    assert not label.visible
+    assert not label.visible and scene.labels_shown == frozenset()
 
     # A missed nail has no Δd.
     scene.nail_event(nail_frame(2, "missed", x=3.0, y=0.0))
-    assert scene.node("/nails/2").color == FLASH_RGB["missed"]
-    assert "Δd —" in scene.node("/nail_labels/2").text
+    assert scene.flash_of(2).color == FLASH_RGB["missed"]
+    assert "Δd —" in label.text and label.visible
     # A reading near no nail of the map (it has no nail position) is labelled where it was
     # read: the estimated bar, 0.15 m ahead of the axle, and Δd to its left.
     scene.nail_event(nail_frame(-1, "unmatched", delta_d_m=0.01, estimate=Pose(0.35, 0.99, 0.0)))
-    np.testing.assert_allclose(scene.node("/nail_labels/unmatched").position[:2], (0.5, 1.0))
+    np.testing.assert_allclose(label.position[:2], (0.5, 1.0))
+    assert scene.labels_shown == {"unmatched"}
     assert scene.flashing == {2}
+
+
+def test_more_nails_lit_at_once_than_discs_take_the_oldest_flash(
+    scene: TwinScene, clock: FakeClock
+) -> None:
+    many = [(0.1 * i, 0.0) for i in range(FLASH_SLOTS + 3)]
+    scene.set_path(layout(TRAPEZOID, True, many))
+    for nail_id in range(FLASH_SLOTS + 3):
+        scene.nail_event(nail_frame(nail_id, "read"))
+        clock.advance(0.01)
+    # The discs are bounded; the latest readings keep theirs.
+    assert scene.flashing == set(range(3, FLASH_SLOTS + 3))
+    np.testing.assert_allclose(scene.flash_of(FLASH_SLOTS + 2).position[:2], many[-1])
+    # A nail read again while lit keeps its disc.
+    scene.nail_event(nail_frame(5, "clipped"))
+    assert scene.flashing == set(range(3, FLASH_SLOTS + 3))
+    assert scene.flash_of(5).color == FLASH_RGB["clipped"]
+    flashes = {n for n in scene.node_names if n.startswith("/nail_flashes/")}
+    assert len(flashes) == FLASH_SLOTS
+
+
+def test_ten_thousand_nails_are_one_node(scene: TwinScene) -> None:
+    nails = [(0.1 * (i % 100), 0.1 * (i // 100)) for i in range(10_000)]
+    before = set(scene.node_names)
+    scene.set_path(layout(TRAPEZOID, True, nails))
+    assert set(scene.node_names) == before
+    assert scene.node("/nails").batched_positions.shape == (10_000, 3)
+    # A map without nails has no nail node.
+    scene.set_path(layout(TRAPEZOID, True, []))
+    assert "/nails" not in scene.node_names
+    scene.nail_event(nail_frame(-1, "unmatched", delta_d_m=0.0))
+    assert scene.labels_shown == {"unmatched"} and scene.flashing == frozenset()
 
 
 def test_charts_and_metrics_follow_the_frames(scene: TwinScene, clock: FakeClock) -> None:
@@ -769,7 +816,7 @@ def test_a_browser_client_gets_the_scene_and_its_actions_reach_on_command(
 ) -> None:
     clock.advance(0.2)
     scene.update(frame(0.0))
-    wanted = {"/agv/body", "/ghost/body", "/path", "/nails/2", "/trails/true"}
+    wanted = {"/agv/body", "/ghost/body", "/path", "/nails", "/trails/true"}
 
     def complete(messages: list[dict[str, Any]]) -> bool:
         names = {m.get("name") for m in messages}
@@ -788,3 +835,338 @@ def test_a_browser_client_gets_the_scene_and_its_actions_reach_on_command(
         _choose_as_a_browser(ws, mode_uuid, "conventional")
         commands.wait_for(("set_mode", {"mode": "conventional"}))
         assert scene.client_count == 1
+
+
+# ---------------------------------------------------------------------------------------------
+# Reading the scene: colours, legend, sizes, labels, both twins, the line state.
+
+
+def _distance(a: tuple[int, int, int], b: tuple[int, int, int]) -> float:
+    return math.dist(a, b)
+
+
+def test_each_thing_has_a_colour_of_its_own_and_the_legend_names_it(
+    scene: TwinScene, clock: FakeClock
+) -> None:
+    trails = {
+        "path": palette.PATH_RGB,
+        "true trail": palette.TRUE_RGB,
+        "estimate": palette.ESTIMATE_RGB,
+        "dead reckoning": palette.DEAD_RECKONING_RGB,
+        "compare twin": palette.COMPARE_RGB,
+    }
+    # Far apart in RGB: the planned path and the true trail were (30,160,90) and (40,170,60).
+    for (a, rgb_a), (b, rgb_b) in itertools.combinations(trails.items(), 2):
+        assert _distance(rgb_a, rgb_b) > 120, (a, b)
+    legend = scene.markdown("legend")
+    assert legend == legend_markdown()
+    for rgb in (*trails.values(), palette.INERTIAL_RGB, palette.GHOST_RGB):
+        assert hex_colour(rgb) in legend
+    for words in ("planned path", "true trail", "estimate", "dead reckoning", "compare twin"):
+        assert words in legend
+    assert hex_colour((40, 170, 60)) == "#28aa3c"
+    # The trails drawn in those colours, and the path above them all.
+    assert tuple(scene.node("/path").colors.reshape(-1, 3)[0]) == palette.PATH_RGB
+    assert tuple(scene.node("/trails/dead_reckoning").colors.reshape(-1, 3)[0]) == (
+        palette.DEAD_RECKONING_RGB
+    )
+    path_z = scene.node("/path").position[2]
+    for i in range(3):
+        clock.advance(0.2)
+        scene.update(frame(0.1 * i, x=0.1 * i))
+    for key in ("true", "estimate", "dead_reckoning"):
+        assert scene.node(f"/trails/{key}").points[:, 2].max() < path_z
+
+
+def test_arrows_and_nails_are_sized_for_the_framing_distance(scene: TwinScene) -> None:
+    framing = framing_camera(TRAPEZOID)
+    distance = math.dist(framing.position, framing.look_at)
+    # viser's 75° vertical field of view, in a view 1000 pixels high.
+    metres_per_pixel = 2.0 * distance * math.tan(math.radians(75.0) / 2.0) / 1000.0
+    arrow = scene.node("/headings/true")
+    assert float(np.ptp(arrow.points[..., 0])) / metres_per_pixel > 80
+    nail_width_m = float(np.ptp(scene.node("/nails").vertices[:, 0]))
+    assert nail_width_m == pytest.approx(2 * palette.NAIL_RADIUS_M)
+    assert nail_width_m / metres_per_pixel > 10
+    assert palette.TRUE_TRAIL_POINT_M / metres_per_pixel > 3
+
+
+def test_one_nail_label_shows_at_a_time(scene: TwinScene, clock: FakeClock) -> None:
+    scene.update(frame(0.0))
+    scene.nail_event(nail_frame(0, "read", x=1.0, y=0.0, delta_d_m=0.001))
+    scene.nail_event(nail_frame(1, "read", x=2.0, y=0.0, delta_d_m=0.002))
+    label = scene.node("/nail_label")
+    assert scene.labels_shown == {"1"}
+    assert label.visible and "nail 1" in label.text
+    np.testing.assert_allclose(label.position[:2], NAILS[1])
+    clock.advance(0.5)
+    scene.nail_event(nail_frame(0, "read", x=1.0, y=0.0, delta_d_m=0.003))
+    assert scene.labels_shown == {"0"}
+    assert label.visible and "+3.0 mm" in label.text
+    np.testing.assert_allclose(label.position[:2], NAILS[0])
+    assert [n for n in scene.node_names if "label" in n] == ["/nail_label"]
+    assert scene.flashing == {0, 1}
+
+
+def compare_frame(t_s: float, x: float, y: float, *, mode: str = "conventional") -> TelemetryFrame:
+    return frame(
+        t_s, x, y, 0.2, estimate=(x - 0.05, y + 0.04, 0.25), mode=mode, switches=(False,) * 3
+    ).model_copy(update={"twin": "compare"})
+
+
+def test_the_compare_twin_has_its_own_vehicle_ghost_and_trails(
+    scene: TwinScene, clock: FakeClock
+) -> None:
+    assert not scene.node("/compare").visible
+    for name in ("/compare/agv/body", "/compare/ghost/body", "/compare/trails/true"):
+        assert name in scene.node_names
+    assert tuple(scene.node("/compare/agv/body").color) == palette.COMPARE_RGB
+    assert scene.node("/compare/ghost/body").opacity < 1.0
+    for i in range(5):
+        clock.advance(0.2)
+        scene.update_compare(compare_frame(0.1 * i, 1.0 + 0.1 * i, 0.3))
+        scene.update(frame(0.1 * i, x=1.0 + 0.1 * i, y=0.5))
+    assert scene.compare_shown and scene.node("/compare").visible
+    np.testing.assert_allclose(scene.node("/compare/agv").position, (1.4, 0.3, 0.0))
+    np.testing.assert_allclose(scene.node("/compare/ghost").position, (1.35, 0.34, 0.0))
+    np.testing.assert_allclose(scene.node("/agv").position, (1.4, 0.5, 0.0))
+    assert scene.node("/compare/trails/true").points.shape == (5, 3)
+    np.testing.assert_allclose(scene.node("/compare/trails/true").points[:, 1], 0.3, rtol=1e-6)
+    # Both columns in the metrics, the compare twin's mode in the status.
+    metrics = scene.markdown("metrics")
+    assert "| metric | improved | compare: conventional |" in metrics
+    assert "| laps | 2 | 2 |" in metrics
+    assert "compare twin: mode conventional" in scene.markdown("status")
+
+    # Its frames stop (the compare twin was removed): its nodes hide, its trails restart.
+    clock.advance(COMPARE_TIMEOUT_S + 0.1)
+    scene.update(frame(1.0, x=2.0, y=0.5))
+    assert not scene.compare_shown and not scene.node("/compare").visible
+    assert not scene.node("/compare/trails/true").visible
+    assert "compare" not in scene.markdown("metrics")
+
+
+def with_navigation(
+    f: TelemetryFrame,
+    state: str,
+    *,
+    stalled: bool = False,
+    missed: int = 0,
+    sigma_m: float = 0.004,
+    since_t_s: float = 0.0,
+    response: str = "none",
+) -> TelemetryFrame:
+    line = LineStatus(state, missed, sigma_m, since_t_s, response, False)
+    return f.model_copy(update={"navigation": Navigation(line=line, stalled=stalled)})
+
+
+def test_the_line_state_and_its_alarms_are_written_out() -> None:
+    plain = frame(0.0)
+    assert line_markdown(plain) == "line **locked** · σ across the path 4.0 mm"
+    assert alarm_level(plain) is None
+    lost = with_navigation(plain, "lost", missed=3, sigma_m=0.0123, since_t_s=4.5, response="stop")
+    text = line_markdown(lost)
+    assert text.startswith("⚠ line **LOST** — stopped, alarm raised")
+    assert "since t = 4.5 s" in text and "3 nails missed in a row" in text
+    assert "σ across the path 12.3 mm" in text
+    assert alarm_level(lost) == "alarm"
+    sweeping = with_navigation(plain, "lost", response="sweep")
+    assert "sweeping for the line" in line_markdown(sweeping)
+    degraded = with_navigation(plain, "degraded", missed=1)
+    assert line_markdown(degraded).startswith("⚠ line **degraded** · 1 nail missed in a row")
+    assert alarm_level(degraded) == "warn"
+    stalled = with_navigation(plain, "locked", stalled=True)
+    assert "⚠ **STALLED**: no progress along the path" in line_markdown(stalled)
+    assert alarm_level(stalled) == "alarm"
+    off = with_navigation(plain, "off")
+    assert line_markdown(off) == "line **off** (no nail correction)"
+    assert alarm_level(off) is None
+
+
+def test_a_lost_line_or_a_stall_turns_the_vehicle_red_in_a_red_ring(
+    scene: TwinScene, clock: FakeClock
+) -> None:
+    body, ring = scene.node("/agv/body"), scene.node("/agv/alarm")
+    clock.advance(0.2)
+    scene.update(frame(0.0))
+    assert not ring.visible and tuple(body.color) == palette.BODY_RGB
+    assert "line **locked**" in scene.markdown("status")
+
+    clock.advance(0.2)
+    scene.update(with_navigation(frame(0.2), "degraded", missed=1))
+    assert scene.alarm() == "warn"
+    assert ring.visible and tuple(ring.color) == WARN_RGB and tuple(body.color) == palette.BODY_RGB
+
+    clock.advance(0.2)
+    scene.update(with_navigation(frame(0.4), "lost", missed=3, response="stop"))
+    assert scene.alarm() == "alarm"
+    assert ring.visible and tuple(ring.color) == ALARM_RGB and tuple(body.color) == ALARM_RGB
+    assert "⚠ line **LOST** — stopped, alarm raised" in scene.markdown("status")
+    # The ghost (the estimate) does not take the alarm: the vehicle does.
+    assert tuple(scene.node("/ghost/body").color) == palette.GHOST_RGB
+
+    clock.advance(0.2)
+    scene.update(with_navigation(frame(0.6), "locked", stalled=True))
+    assert scene.alarm() == "alarm" and "STALLED" in scene.markdown("status")
+
+    clock.advance(0.2)
+    scene.update(frame(0.8))
+    assert scene.alarm() is None
+    assert not ring.visible and tuple(body.color) == palette.BODY_RGB
+
+    # The compare twin's vehicle shows its own alarm, and the status its line.
+    clock.advance(0.2)
+    scene.update_compare(with_navigation(compare_frame(1.0, 1.0, 0.3), "lost", response="sweep"))
+    scene.update(frame(1.0))
+    assert scene.alarm("compare") == "alarm" and scene.alarm() is None
+    assert scene.node("/compare/agv/alarm").visible
+    assert "compare twin: ⚠ line **LOST** — sweeping for the line" in scene.markdown("status")
+
+
+def test_the_legend_names_the_alarms() -> None:
+    legend = legend_markdown()
+    assert hex_colour(ALARM_RGB) in legend and "guide line lost or vehicle stalled" in legend
+    assert hex_colour(WARN_RGB) in legend and "guide line degraded" in legend
+
+
+def test_the_view_controls_stay_enabled_when_read_only(
+    make_scene: Callable[..., TwinScene],
+) -> None:
+    scene = make_scene(read_only=True)
+    assert all(control.disabled for control in scene.controls.values())
+    assert not any(control.disabled for control in scene.view_controls.values())
+
+
+def _gui_uuid(messages: list[dict[str, Any]], kind: str, label: str) -> str | None:
+    for m in messages:
+        if m["type"] == kind and m["props"].get("label") == label:
+            return str(m["uuid"])
+    return None
+
+
+def test_the_camera_follows_the_vehicle_and_frames_the_path(
+    scene: TwinScene, clock: FakeClock
+) -> None:
+    clock.advance(0.2)
+    scene.update(frame(0.0, x=0.5, y=0.0))
+    with connect(
+        f"ws://127.0.0.1:{scene.port}",
+        subprotocols=[Subprotocol(f"viser-v{viser.__version__}")],
+        max_size=None,
+        open_timeout=5,
+    ) as ws:
+        messages = _receive_until(
+            ws,
+            lambda m: (
+                _gui_uuid(m, "GuiButtonMessage", "Frame the path") is not None
+                and any(x["type"] == "SetCameraLookAtMessage" for x in m)
+            ),
+        )
+        framing = framing_camera(TRAPEZOID)
+        # New browsers open framing the path.
+        initial = [m for m in messages if m["type"] == "SetCameraLookAtMessage"]
+        assert tuple(initial[-1]["look_at"]) == pytest.approx(framing.look_at)
+        follow_uuid = _gui_uuid(messages, "GuiCheckboxMessage", "Follow the vehicle")
+        frame_uuid = _gui_uuid(messages, "GuiButtonMessage", "Frame the path")
+        assert follow_uuid is not None and frame_uuid is not None
+
+        def look_at(target: tuple[float, float, float]) -> Callable[[list[dict[str, Any]]], bool]:
+            def seen(batch: list[dict[str, Any]]) -> bool:
+                return any(
+                    m["type"] == "SetCameraLookAtMessage"
+                    and np.allclose(m["look_at"], target, atol=1e-6)
+                    for m in batch
+                )
+
+            return seen
+
+        # The user turns following on (and reports a camera, as a browser does); each render
+        # then moves the camera with the vehicle, at the distance the user chose.
+        _choose_as_a_browser(ws, follow_uuid, True)
+        deadline = time.monotonic() + 5.0
+        while not scene.view_controls["follow"].value or scene.client_count < 1:
+            assert time.monotonic() < deadline, "the follow checkbox never reached the scene"
+            time.sleep(0.01)
+        x = 1.0
+        moved: list[dict[str, Any]] = []
+
+        def follows(batch: list[dict[str, Any]]) -> bool:
+            nonlocal x
+            moved.extend(batch)
+            if look_at((x, 0.5, 0.0))(moved):
+                return True
+            # viser registers the client's camera on its own thread: drive on until it has.
+            x += 0.1
+            clock.advance(0.2)
+            scene.update(frame(0.1, x=x, y=0.5))
+            return False
+
+        _receive_until(ws, follows)
+        positions = [m for m in moved if m["type"] == "SetCameraPositionMessage"]
+        # The camera keeps its offset from the point it looks at: (0, −5, 5) from the browser.
+        assert positions and tuple(positions[-1]["position"]) == pytest.approx((x, -4.5, 5.0))
+
+        # "Frame the path": that browser's camera goes back over the whole path, and stops
+        # following.
+        _choose_as_a_browser(ws, frame_uuid, True)
+        _receive_until(ws, look_at(framing.look_at))
+        assert scene.view_controls["follow"].value is False
+
+
+class ObservedLoop:
+    """What the scene bridge uses of a loop that hands observers the main twin's frames: the
+    twins' names, the layout, the observers."""
+
+    def __init__(self) -> None:
+        self.twin_names = ["main", "compare"]
+        self.layout = layout(TRAPEZOID, True, NAILS, preset="trapezoid")
+        self.observers: list[Callable[[Any], None]] = []
+
+    def add_observer(self, observer: Callable[[Any], None]) -> None:
+        self.observers.append(observer)
+
+
+class TappedLoop(ObservedLoop):
+    """A loop that also has taps: every frame of every twin, with its JSON text."""
+
+    def add_tap(self, tap: Callable[[Any, str], None]) -> None:
+        self.observers.append(lambda frame: tap(frame, "{}"))
+
+    def add_observer(self, observer: Callable[[Any], None]) -> None:
+        raise AssertionError("a loop with taps feeds the scene through them alone")
+
+
+def bridge_of(loop: ObservedLoop) -> SceneBridge:
+    settings = ServerSettings(viser_port=free_port(), log_level="warning")
+    bridge = SceneBridge(settings, loop)  # type: ignore[arg-type]
+    bridge.start()
+    return bridge
+
+
+def test_the_bridge_takes_every_twins_frames_from_a_loop_with_taps() -> None:
+    for loop in (TappedLoop(), ObservedLoop()):
+        bridge = bridge_of(loop)
+        try:
+            assert len(loop.observers) == 1
+        finally:
+            bridge.stop()
+
+
+def test_the_bridge_shows_the_compare_twins_frames_beside_the_main_ones() -> None:
+    loop = TappedLoop()
+    bridge = bridge_of(loop)
+    try:
+        (observer,) = loop.observers
+        observer(frame(0.0, x=1.0, y=0.5))
+        assert not bridge.scene.compare_shown
+        observer(compare_frame(0.02, 1.2, 0.3))
+        reading = NailEvent(1.0, "read", 1, 2.0, 0.0, 0.001, 0.0, 0.0, ORIGIN, ORIGIN, math.nan)
+        observer(NailFrame.of(reading, twin="compare", wall_time=0.0, run=1))
+        assert bridge.scene.flashing == frozenset()  # the compare twin's readings: not shown
+        observer(frame(0.02, x=1.0, y=0.5))
+        bridge.scene.flush()  # the frame, if the throttle kept it
+        assert bridge.scene.compare_shown
+        np.testing.assert_allclose(bridge.scene.node("/compare/agv").position, (1.2, 0.3, 0.0))
+        np.testing.assert_allclose(bridge.scene.node("/agv").position, (1.0, 0.5, 0.0))
+    finally:
+        bridge.stop()
