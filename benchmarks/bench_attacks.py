@@ -15,6 +15,7 @@ Asserts nothing.
 
 import argparse
 import asyncio
+import itertools
 import json
 import math
 import os
@@ -75,7 +76,7 @@ class Watcher:
             if index < seconds:
                 counts[index] += 1
         edges = [start, *inside, end]
-        gap = max(b - a for a, b in zip(edges, edges[1:], strict=False))
+        gap = max(b - a for a, b in itertools.pairwise(edges))
         return min(counts), gap
 
 
@@ -245,16 +246,17 @@ def main() -> None:
     args = parser.parse_args()
     port = free_port()
     scene = ["--viser-port", str(free_port())] if args.scene else ["--no-scene"]
-    log = tempfile.NamedTemporaryFile(prefix="bench-attacks-", suffix=".log", delete=False)
+    log = Path(tempfile.mkstemp(prefix="bench-attacks-", suffix=".log")[1])
     environ = {k: v for k, v in os.environ.items() if not k.startswith("AGV_TWIN_")}
     environ["AGV_TWIN_RECORDINGS_DIR"] = tempfile.mkdtemp(prefix="bench-attacks-")
-    process = subprocess.Popen(
-        [sys.executable, "-m", "server.cli", "serve", "--port", str(port), *scene],
-        cwd=ROOT,
-        env=environ,
-        stdout=log,
-        stderr=subprocess.STDOUT,
-    )
+    with log.open("w") as out:
+        process = subprocess.Popen(
+            [sys.executable, "-m", "server.cli", "serve", "--port", str(port), *scene],
+            cwd=ROOT,
+            env=environ,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+        )
     base = f"http://127.0.0.1:{port}"
     try:
         deadline = time.monotonic() + 120
@@ -265,7 +267,7 @@ def main() -> None:
             except httpx.TransportError:
                 pass
             if time.monotonic() > deadline or process.poll() is not None:
-                raise SystemExit(f"the service did not start; see {log.name}")
+                raise SystemExit(f"the service did not start; see {log}")
             time.sleep(0.5)
         asyncio.run(run(args, base, process.pid))
     finally:
