@@ -327,6 +327,26 @@ def test_deterministic() -> None:
     assert a.commands == b.commands
 
 
+def test_steer_gives_the_command_s_wheel_speeds_and_keeps_the_rest() -> None:
+    """steer() moves the follower as command() does; last_command() is that command."""
+    commanding = PathFollower(GuidanceConfig(), TRAPEZOID, TRACK_M)
+    steering = PathFollower(GuidanceConfig(), TRAPEZOID, TRACK_M)
+    rng = np.random.default_rng(4)
+    x = y = yaw = 0.0
+    for _ in range(400):
+        command = commanding.command(x, y, yaw)
+        assert steering.steer(x, y, yaw) == (command.left_wheel_m_s, command.right_wheel_m_s)
+        assert steering.last_command() == command
+        assert (steering.v_m_s, steering.omega_rad_s, steering.stalled) == (
+            command.v_m_s,
+            command.omega_rad_s,
+            command.stalled,
+        )
+        x += command.v_m_s * 0.02 * math.cos(yaw) + rng.normal(0.0, 1e-4)
+        y += command.v_m_s * 0.02 * math.sin(yaw) + rng.normal(0.0, 1e-4)
+        yaw += command.omega_rad_s * 0.02
+
+
 def test_reset_starts_again() -> None:
     follower = PathFollower(GuidanceConfig(), TRAPEZOID, TRACK_M)
     first = follower.command(0.0, 0.0, 0.0)

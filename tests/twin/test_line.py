@@ -94,6 +94,26 @@ def test_the_line_watch_states() -> None:
     assert events[1].reason == "nail missed (3 in a row)" and events[1].t_s == 4.0
 
 
+def test_the_estimate_is_asked_for_only_when_the_state_changes() -> None:
+    """judge() may be given what gives the estimate: it is called for an event only."""
+    watch = LineWatch(0.03, 0.065, 0.5, 1.0, 3, "stop", enabled=True)
+    asked: list[float] = []
+
+    def estimate() -> Pose:
+        asked.append(1.0)
+        return Pose(1.0, 2.0, 0.5)
+
+    watch.cross_sigma_m = 0.003
+    watch.judge(1.0, estimate)
+    assert watch.state == "locked" and asked == []
+    watch.cross_sigma_m = 0.02
+    watch.judge(2.0, estimate)
+    assert watch.state == "degraded" and len(asked) == 1
+    watch.judge(3.0, estimate)
+    assert len(asked) == 1
+    assert watch.take_events()[0].estimate == Pose(1.0, 2.0, 0.5)
+
+
 def test_every_snapshot_says_where_the_line_stands() -> None:
     improved = Twin(TwinConfig(), seed=2).run_for(3.0)
     assert improved.line.state == "locked" and improved.line.response == "none"

@@ -1,0 +1,118 @@
+"""The compiled base step against its parts, the noise streams' blocks against their samples,
+and the fix filter's compiled propagation against numpy's product."""
+
+import math
+
+import numpy as np
+
+from twin import kernels
+from twin.config import TwinConfig
+from twin.drive import DriveTrain, WheelDrive
+from twin.noise import NormalStream
+from twin.paths import Path, PathConfig
+from twin.vehicle import VehicleTruth
+
+CONFIG = TwinConfig()
+
+
+def _train(seed: int) -> tuple[DriveTrain, WheelDrive, WheelDrive, VehicleTruth]:
+    rng = np.random.default_rng(seed)
+    vehicle = CONFIG.vehicle
+    truth = VehicleTruth(vehicle, NormalStream(rng), NormalStream(rng), 1.0, 2.0, 0.3, rng)
+    wheels = [
+        WheelDrive(
+            CONFIG.motor,
+            vehicle.wheel_load_inertia_kgm2,
+            CONFIG.encoder,
+            CONFIG.speed_control,
+            CONFIG.rates.base_dt_s,
+        )
+        for _ in range(2)
+    ]
+    return DriveTrain(wheels[0], wheels[1], truth), wheels[0], wheels[1], truth
+
+
+def test_the_drive_train_steps_as_its_parts_do() -> None:
+    """Many steps in one compiled call give, bit for bit, what each part's own step gives, one
+    call at a time, across a block of the slip streams and a change of set point and mode."""
+    train, left, right, truth = _train(5)
+    _, left_alone, right_alone, truth_alone = _train(5)
+    for wheel in (left, right, left_alone, right_alone):
+        wheel.use_fuzzy(True)
+    for setpoints, steps in (((6.0, 9.0), 3000), ((-4.0, 4.0), 2500), ((8.0, 8.0), 1700)):
+        for wheel, setpoint in zip(
+            (left, right, left_alone, right_alone), setpoints * 2, strict=True
+        ):
+            wheel.setpoint_rad_s = setpoint
+        train.run(steps)
+        for _ in range(steps):
+            truth_alone.move(left_alone.step(), right_alone.step())
+        left.use_fuzzy(False)
+        left_alone.use_fuzzy(False)
+    assert (truth.x, truth.y, truth.yaw, truth.distance_m) == (
+        truth_alone.x,
+        truth_alone.y,
+        truth_alone.yaw,
+        truth_alone.distance_m,
+    )
+    assert truth.last_slip_draws == truth_alone.last_slip_draws
+    for wheel, alone in ((left, left_alone), (right, right_alone)):
+        assert wheel.state() == alone.state()
+        assert (wheel.angle_rad, wheel.encoder.count) == (alone.angle_rad, alone.encoder.count)
+
+
+def test_a_stream_s_blocks_are_its_samples() -> None:
+    """Samples taken a block at a time (take_block, skip) are those next() would give."""
+    one_by_one = NormalStream(np.random.default_rng(3), block_size=64)
+    expected = [one_by_one.next() for _ in range(300)]
+    mixed = NormalStream(np.random.default_rng(3), block_size=64)
+    got: list[float] = []
+    while len(got) < 300:
+        if len(got) % 3 == 0:
+            got.append(mixed.next())
+            continue
+        block, index = mixed.take_block()
+        count = min(50, block.size - index, 300 - len(got))
+        got += block[index : index + count].tolist()
+        mixed.skip(count)
+    assert got == expected
+
+
+def test_the_covariance_step_is_numpy_s_product() -> None:
+    """F·P·Fᵀ + Q compiled equals numpy's ``F @ P @ F.T + Q`` (bit for bit with the OpenBLAS
+    kernels numpy ships; to rounding with any other)."""
+    rng = np.random.default_rng(11)
+    for _ in range(200):
+        A = rng.normal(size=(5, 5))
+        P = A @ A.T * 1e-4
+        u, w = rng.normal(0.0, 0.01, size=2)
+        dt, dturn = 0.02 * rng.random(), rng.normal(0.0, 0.1)
+        q = rng.random(6) * 1e-6
+        F = np.eye(5)
+        F[0, 2], F[1, 2], F[2, 3], F[2, 4] = u, w, -dt, -dturn
+        Q = np.zeros((5, 5))
+        Q[0, 0], Q[0, 1], Q[1, 0], Q[1, 1], Q[2, 2], Q[3, 3] = q[0], q[1], q[1], q[2], q[3], q[4]
+        expected = F @ P @ F.T + Q
+        got = kernels.covariance_step(P, u, w, dt, dturn, q[0], q[1], q[2], q[3], q[4])
+        np.testing.assert_allclose(got, expected, rtol=1e-13, atol=0.0)
+
+
+def test_the_compiled_search_takes_the_nearest_station_in_its_window() -> None:
+    """On the curve (525 segments), a window of any width finds the point a dense sampling
+    of the same window finds nearest."""
+    path = Path(PathConfig(preset="curve"))
+    rng = np.random.default_rng(2)
+    for _ in range(100):
+        lo = rng.uniform(-1.0, path.length)
+        hi = lo + rng.uniform(0.0, 6.0)
+        x, y = path.point_at(rng.uniform(0.0, path.length))
+        x += rng.normal(0.0, 0.2)
+        y += rng.normal(0.0, 0.2)
+        s, d2, segment, along = path.search(x, y, lo, hi)
+        stations = np.linspace(min(max(lo, 0.0), path.length), min(hi, path.length), 20001)
+        points = path.points_at(stations)
+        dense = float(np.min(np.hypot(points[:, 0] - x, points[:, 1] - y)))
+        assert math.sqrt(d2) <= dense + 1e-9
+        nx, ny = path.point_at(s)
+        assert math.isclose(math.hypot(nx - x, ny - y), math.sqrt(d2), abs_tol=1e-9)
+        assert 0 <= segment < path.n_segments and along >= 0.0
