@@ -137,17 +137,17 @@ class WheelDrive:
 
     def state(self) -> WheelState:
         """What the snapshot shows of this wheel."""
-        kp, ki, kd = self.controller.gains
-        motor = self.motor
+        s = self._s.tolist()
+        controller = kernels.WHEEL_FUZZY_PID if s[kernels.WHEEL_FUZZY] else kernels.WHEEL_PLAIN
         return WheelState(
-            self.setpoint_rad_s,
-            self.measured_rad_s,
-            motor.wheel_speed_rad_s,
-            self.voltage_v,
-            motor.current_a,
-            kp,
-            ki,
-            kd,
+            s[kernels.WHEEL_SETPOINT],
+            s[kernels.WHEEL_MEASURED],
+            self.motor.wheel_speed_rad_s,
+            s[kernels.WHEEL_VOLTAGE],
+            s[kernels.WHEEL_MOTOR + kernels.MOTOR_I],
+            s[controller + kernels.PID_KP],
+            s[controller + kernels.PID_KI],
+            s[controller + kernels.PID_KD],
         )
 
 

@@ -211,10 +211,12 @@ class HeadingFilter:
 
     def diagnostics(self) -> FilterState:
         """The state, the last innovation and the covariance, as the snapshot shows them."""
-        p00, p01, p11 = self.covariance
+        kf = self.kf
+        heading, drift = kf.x.ravel().tolist()
+        p00, p01, _p10, p11 = kf.P.ravel().tolist()
         return FilterState(
-            heading_rad=wrap_angle(self.heading_rad),
-            drift_rad=self.drift_rad,
+            heading_rad=wrap_angle(heading),
+            drift_rad=drift,
             innovation_rad=self.last_innovation_rad,
             innovation_variance_rad2=self.last_innovation_var_rad2,
             p_heading_rad2=p00,

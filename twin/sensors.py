@@ -187,6 +187,7 @@ class Gyro:
         "_drift_start_s",
         "_gm_decay",
         "_gm_drive",
+        "_injected",
         "_white_rng",
         "_white_sigma",
         "angle_rad",
@@ -243,16 +244,16 @@ class Gyro:
         self._drift_bias = drift.bias_dps * DEG
         self._drift_ramp = drift.ramp_dps_per_s * DEG
         self._drift_start_s = now_s
+        active = drift.bias_dps != 0.0 or drift.ramp_dps_per_s != 0.0
+        self._injected = InjectedDrift(
+            bias_dps=drift.bias_dps,
+            ramp_dps_per_s=drift.ramp_dps_per_s,
+            since_t_s=now_s if active else None,
+        )
 
     def injected_drift(self) -> InjectedDrift:
         """The drift injected now, and since when (``None`` while none is)."""
-        drift = self.drift
-        active = drift.bias_dps != 0.0 or drift.ramp_dps_per_s != 0.0
-        return InjectedDrift(
-            bias_dps=drift.bias_dps,
-            ramp_dps_per_s=drift.ramp_dps_per_s,
-            since_t_s=self._drift_start_s if active else None,
-        )
+        return self._injected
 
     def injected_bias(self, now_s: float) -> float:
         """The injected part of the bias at ``now_s``, rad/s."""

@@ -191,6 +191,7 @@ class Twin:
 
     def _route(self, mode: ModeConfig) -> None:
         """Route the wheel loops and the heading in use by the mode."""
+        self._mode_name = mode.name
         self._left.use_fuzzy(mode.fuzzy_pid)
         self._right.use_fuzzy(mode.fuzzy_pid)
         self._estimate.filter_in_use = mode.heading_filter
@@ -350,32 +351,38 @@ class Twin:
 
     def snapshot(self) -> Snapshot:
         """The state now; its nail events are those since the previous snapshot."""
-        truth = self._truth
+        x, y, yaw = self._truth.xy_yaw
         odometry = self._odometry
         follower = self._follower
         mode = self._mode
         tracking = self._tracking
+        estimate = self._estimate
+        gyro = self._gyro
+        nails = self._nails
+        t = self._k * self._dt
+        filter_state = self._filter.diagnostics()
+        true_yaw = wrap_angle(yaw)
         return Snapshot(
             step=self._k,
-            t_s=self._k * self._dt,
+            t_s=t,
             seed=self.seed,
-            mode=mode.name,
+            mode=self._mode_name,
             profile=self.config.profile,
             heading_filter=mode.heading_filter,
             fuzzy_pid=mode.fuzzy_pid,
             nail_correction=mode.nail_correction,
-            true_pose=Pose(truth.x, truth.y, wrap_angle(truth.yaw)),
+            true_pose=Pose(x, y, true_yaw),
             dead_reckoning=Pose(odometry.x, odometry.y, wrap_angle(odometry.yaw)),
-            estimate=self._estimate.pose(),
-            true_yaw_rad=wrap_angle(truth.yaw),
-            filtered_yaw_rad=wrap_angle(self._filter.heading_rad),
-            inertial_yaw_rad=wrap_angle(self._estimate.inertial_yaw_rad),
-            gyro_bias_rad_s=self._gyro.bias(self.time_s),
-            injected_drift_rad_s=self._gyro.injected_bias(self.time_s),
-            injected_drift=self._gyro.injected_drift(),
+            estimate=estimate.pose(),
+            true_yaw_rad=true_yaw,
+            filtered_yaw_rad=filter_state.heading_rad,
+            inertial_yaw_rad=wrap_angle(estimate.inertial_yaw_rad),
+            gyro_bias_rad_s=gyro.bias(t),
+            injected_drift_rad_s=gyro.injected_bias(t),
+            injected_drift=gyro.injected_drift(),
             left=self._left.state(),
             right=self._right.state(),
-            filter=self._filter.diagnostics(),
+            filter=filter_state,
             v_cmd_m_s=follower.v_m_s,
             omega_cmd_rad_s=follower.omega_rad_s,
             progress_m=follower.progress_m,
@@ -383,9 +390,9 @@ class Twin:
             ref_x_m=tracking.ref_x,
             ref_y_m=tracking.ref_y,
             finished=follower.finished,
-            metrics=tracking.metrics.snapshot(truth.distance_m),
-            nail_events=self._nails.take_events(),
-            line=self._nails.line_status(),
-            line_events=self._nails.take_line_events(),
+            metrics=tracking.metrics.snapshot(self._truth.distance_m),
+            nail_events=nails.take_events(),
+            line=nails.line_status(),
+            line_events=nails.take_line_events(),
             stalled=follower.stalled,
         )
