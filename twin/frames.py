@@ -58,9 +58,9 @@ def wrap_angles(angles_rad: ArrayLike) -> FloatArray:
 
     The same range as :func:`wrap_angle`, but not the same rounding: adding π rounds to the last
     bit of a + π (up to 4.4e-16 from the exact remainder for |a| < π). A path's turn angles
-    from one segment to the next (all but a closed path's turn back onto its first segment) and
-    the nails' heading fix are computed this way; both feed the closed loop, which carries a
-    change of one bit on into the whole run.
+    from one segment to the next (all but a closed path's turn back onto its first segment) are
+    computed this way: they feed the closed loop, which carries a change of one bit on into the
+    whole run (on the curve, centimetres within 20 s; the golden outputs were recorded with it).
     """
     wrapped = np.remainder(np.asarray(angles_rad, dtype=float) + math.pi, TWO_PI) - math.pi
     return np.where(wrapped == -math.pi, math.pi, wrapped)
