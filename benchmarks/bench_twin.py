@@ -77,11 +77,16 @@ def _startup() -> dict[str, float]:
     return {"import": imported - start, "build": built - imported, "first_second": first - built}
 
 
-def _run(checkout: Path, args: list[str], env: dict[str, str] | None = None) -> Any:
+def _run(
+    checkout: Path,
+    args: list[str],
+    options: tuple[str, ...] = (),
+    env: dict[str, str] | None = None,
+) -> Any:
     """This script's ``--child`` mode in a fresh interpreter, with ``checkout``'s twin."""
     environment = {**os.environ, "PYTHONPATH": str(checkout), **(env or {})}
     output = subprocess.run(
-        [sys.executable, __file__, "--child", *args],
+        [sys.executable, __file__, *options, "--child", *args],
         cwd=checkout,
         env=environment,
         check=True,
@@ -128,7 +133,7 @@ def main() -> None:
             for _ in range(args.repeats):
                 for name, checkout in checkouts.items():
                     figures = _run(
-                        checkout, ["--seconds", str(args.seconds), profile, mode, pattern]
+                        checkout, [profile, mode, pattern], ("--seconds", str(args.seconds))
                     )
                     for key in ("cpu", "wall"):
                         best[name][key] = max(best[name][key], figures[key])
@@ -146,8 +151,8 @@ def main() -> None:
     print(f"start-up ({_load()}):")
     for name, checkout in checkouts.items():
         with tempfile.TemporaryDirectory() as cache:
-            cold = _run(checkout, ["startup"], {"NUMBA_CACHE_DIR": cache})
-            warm = _run(checkout, ["startup"], {"NUMBA_CACHE_DIR": cache})
+            cold = _run(checkout, ["startup"], env={"NUMBA_CACHE_DIR": cache})
+            warm = _run(checkout, ["startup"], env={"NUMBA_CACHE_DIR": cache})
         print(
             f"  {name:8s} import {cold['import']:.2f} s; first twin built in "
             f"{cold['build']:.2f} s, its first second {cold['first_second']:.2f} s with the "

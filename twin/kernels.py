@@ -36,9 +36,9 @@ _Function = TypeVar("_Function", bound=Callable[..., Any])
 
 def _compiled(function: _Function) -> _Function:
     """``function`` compiled on its first call (and cached), with its signature kept for
-    type checking; a compiled caller takes its body in (numba inlines it, so that the call
-    costs nothing)."""
-    return cast(_Function, njit(cache=True, inline="always")(function))
+    type checking. (numba's own inlining of callees into compiled callers would save a few
+    per cent of :func:`drive_steps` and double the time the first run spends compiling.)"""
+    return cast(_Function, njit(cache=True)(function))
 
 
 # ------------------------------------------------------------------------------- layouts
