@@ -310,22 +310,22 @@ def _fuzzy_tie(
     maximum, the centroid of the union of the plateaus of the labels at the top strength."""
     n = c[co + TUNER_N]
     h = c[co + TUNER_H]
-    cells = np.array([7 * i + j, 7 * i + j + 1, 7 * i + 7 + j, 7 * i + 7 + j + 1])
-    weights = np.array([min(1.0 - f, 1.0 - g), min(1.0 - f, g), min(f, 1.0 - g), min(f, g)])
+    cells = (7 * i + j, 7 * i + j + 1, 7 * i + 7 + j, 7 * i + 7 + j + 1)
+    weights = (min(1.0 - f, 1.0 - g), min(1.0 - f, g), min(f, 1.0 - g), min(f, g))
     top = max(max(weights[0], weights[1]), max(weights[2], weights[3]))
     half = h * (1.0 - top)
-    result = np.zeros(3)
-    lows = np.zeros(7)
-    highs = np.zeros(7)
+    result = [0.0, 0.0, 0.0]
+    lows = [0.0, 0.0, 0.0, 0.0]
+    highs = [0.0, 0.0, 0.0, 0.0]
     for output in range(3):
-        chosen = np.zeros(7, dtype=np.bool_)
+        chosen = 0
         for rule in range(4):
             if weights[rule] == top:
-                chosen[int(tables[TABLE_LABELS + output, cells[rule]])] = True
+                chosen |= 1 << int(tables[TABLE_LABELS + output, cells[rule]])
         # The plateaus of the chosen labels, in label order, merged where they overlap.
         merged = 0
         for label in range(7):
-            if not chosen[label]:
+            if not chosen & (1 << label):
                 continue
             lo = max(-n + label * h - half, -n)
             hi = min(-n + label * h + half, n)
