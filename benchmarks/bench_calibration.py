@@ -10,7 +10,9 @@ than the fit's), as a table with its spread (:func:`calibration.synthetic.table`
 evaluation (10: the issue's figure), in a fresh interpreter. Printed: the wall time of the
 calibration (the issue's target: ≤ 10 min on this 2-core machine), the evaluations and runs,
 and per parameter the hidden value, the fitted one, the error and the error in σ (the reported
-uncertainty). The load average is printed beside, as others may share the machine.
+uncertainty). The load average is printed beside, as others may share the machine, and the
+CPU time the command and its workers took, which does not depend on them: divided by the
+cores, it is the wall time on a machine to itself.
 
 Nothing is asserted: a benchmark reports, the tests never time anything.
 """
@@ -18,6 +20,7 @@ Nothing is asserted: a benchmark reports, the tests never time anything.
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -91,10 +94,14 @@ def main() -> None:
     for name, (_, (low, high)) in HIDDEN.items():
         command += ["--fit", f"{name}={low:g}:{high:g}"]
     load_before = os.getloadavg()
+    cpu_before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
     subprocess.run(command, check=True, stdout=subprocess.DEVNULL)
     wall_s = time.perf_counter() - start
+    cpu_after = resource.getrusage(resource.RUSAGE_CHILDREN)
     load_after = os.getloadavg()
+    # The command's processes and its pool's, which it waits for: what it cost the machine.
+    cpu_s = (cpu_after.ru_utime - cpu_before.ru_utime) + (cpu_after.ru_stime - cpu_before.ru_stime)
     data = json.loads((out / "fit" / "calibration.json").read_text(encoding="utf-8"))
     print(
         f"target: {len(ROWS)} rows of the hidden twin over {len(TARGET_SEEDS)} seeds, "
@@ -105,6 +112,10 @@ def main() -> None:
         f"{len(data['history'])} evaluations ({data['optimiser'].get('evaluations', 0)} of "
         f"the optimiser), wall time {wall_s:.0f} s = {wall_s / 60:.1f} min "
         f"(target ≤ 10 min); load average {load_before[0]:.1f} before, {load_after[0]:.1f} after"
+    )
+    print(
+        f"CPU time {cpu_s:.0f} s: on {args.jobs} cores to itself about {cpu_s / args.jobs:.0f} s "
+        f"= {cpu_s / args.jobs / 60:.1f} min"
     )
     print(
         f"objective χ²: {data['objective']['start']:.4g} at the start, "
