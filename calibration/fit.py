@@ -420,6 +420,7 @@ class Calibrator:
             if entry["values"] == fitted_values:
                 entry["phase"] = "fitted"
         fitted_objective = self.objective(fitted_prediction)
+        self._incomplete_warning(fitted_prediction, problem, "the fit")
 
         jacobian = np.zeros((obs.measured.size, len(identified)))
         for column, (j, prediction) in enumerate(zip(identified, shifted, strict=True)):
@@ -673,6 +674,16 @@ class Calibrator:
                     f"{result.effect_sigma:.2f} σ): its uncertainty is not known"
                 )
 
+    def _incomplete_warning(self, prediction: Prediction, problem: Problem, what: str) -> None:
+        """Say so when runs at the result did not finish their lap or path."""
+        if prediction.incomplete:
+            runs = prediction.per_seed.shape[0] * prediction.per_seed.shape[1] // 2
+            self.warnings.append(
+                f"{prediction.incomplete} of {runs} runs of {what} at the result did not finish "
+                "their lap or path in time (the vehicle lost its line and stopped, or stalled): "
+                "their figures are those of a vehicle that stopped, not of a lap"
+            )
+
     def _validate(
         self,
         problem: Problem,
@@ -707,8 +718,10 @@ class Calibrator:
             sigma_measured=np.sqrt(np.diag(measurement_covariance(obs, fitted))),
             sigma_predicted=np.sqrt(np.clip(variance, 0.0, None)),
         )
+        self._incomplete_warning(fitted, problem, f"the validation on {source}")
         residual = comparison.residual
         summary = {
+            "incomplete_runs": float(fitted.incomplete),
             "mean_abs_error": float(np.mean(np.abs(residual))),
             "rms_error": float(np.sqrt(np.mean(residual**2))),
             "mean_abs_relative_error": float(
