@@ -55,6 +55,12 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=default_jobs())
     parser.add_argument("--out", type=Path, default=None)
     parser.add_argument("--max-evaluations", type=int, default=40)
+    parser.add_argument(
+        "--resume",
+        action="store_true",
+        help="go on from the runs already in OUT/fit/runs (the wall time then covers only the "
+        "runs computed; the CPU time per run gives the whole calibration's)",
+    )
     args = parser.parse_args()
     out = args.out or Path(tempfile.mkdtemp(prefix="bench-calibration-"))
     out.mkdir(parents=True, exist_ok=True)
@@ -91,6 +97,8 @@ def main() -> None:
         str(args.max_evaluations),
         "--no-progress",
     ]
+    if args.resume:
+        command.append("--resume")
     for name, (_, (low, high)) in HIDDEN.items():
         command += ["--fit", f"{name}={low:g}:{high:g}"]
     load_before = os.getloadavg()
@@ -113,9 +121,13 @@ def main() -> None:
         f"the optimiser), wall time {wall_s:.0f} s = {wall_s / 60:.1f} min "
         f"(target ≤ 10 min); load average {load_before[0]:.1f} before, {load_after[0]:.1f} after"
     )
+    computed, reused = data["runs_computed"], data["runs_reused"]
+    per_run = cpu_s / max(computed, 1)
+    whole = per_run * (computed + reused) / args.jobs
     print(
-        f"CPU time {cpu_s:.0f} s: on {args.jobs} cores to itself about {cpu_s / args.jobs:.0f} s "
-        f"= {cpu_s / args.jobs / 60:.1f} min"
+        f"runs: {computed} computed, {reused} read from the store; CPU time {cpu_s:.0f} s, "
+        f"{per_run:.2f} s per run computed: the whole calibration on {args.jobs} cores to "
+        f"itself about {whole:.0f} s = {whole / 60:.1f} min"
     )
     print(
         f"objective χ²: {data['objective']['start']:.4g} at the start, "
