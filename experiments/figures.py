@@ -494,57 +494,65 @@ def nees(
 def switch_scatter(
     file: Path,
     title: str,
-    systems: Mapping[str, Sequence[tuple[float, float, bool, float]]],
+    systems: Mapping[str, Sequence[tuple[float, float, bool, float, bool]]],
     target: float,
 ) -> None:
     """The largest offset after switching the correction on, against the time of the switch.
 
     ``systems``: label → (switch time s, largest offset cm, within the bar's reach, the
-    vehicle's offset at the switch cm) per run; runs switched beyond the bar's reach are drawn
-    hollow, in the right panel against the offset at the switch.
+    vehicle's offset at the switch cm, the line lost) per run. Left: the runs switched within
+    the bar's reach, against the time; right: every run, against the offset at the switch
+    (hollow: beyond the bar's reach). A cross is a run that lost its line (and stopped with
+    the alarm raised): its offset is the largest until then.
     """
-    fig, axes = _subplots((11.0, 4.2), 1, 2, sharey=True)
+    fig, axes = _subplots((11.0, 4.4), 1, 2, sharey=True)
     count = max(len(systems), 1)
     for index, (label, runs) in enumerate(systems.items()):
         c = colour(label, index)
         shift = 0.25 * (index - (count - 1) / 2)
-        inside = [r for r in runs if r[2] and math.isfinite(r[1])]
-        outside = [r for r in runs if not r[2] and math.isfinite(r[1])]
-        if inside:
-            ax = axes[0]
-            ax.plot(
-                [r[0] + shift for r in inside],
-                [r[1] for r in inside],
-                "o",
-                ms=4,
-                color=c,
-                alpha=0.7,
-                label=label,
-            )
-        for ax, kind in ((axes[1], inside), (axes[1], outside)):
-            if kind:
-                filled = kind is inside
-                ax.plot(
-                    [r[3] for r in kind],
-                    [r[1] for r in kind],
-                    "o",
+        drawn = [r for r in runs if math.isfinite(r[1])]
+        for lost in (False, True):
+            kind = [r for r in drawn if r[4] == lost]
+            marker = "x" if lost else "o"
+            suffix = ", line lost" if lost else ", line kept"
+            inside = [r for r in kind if r[2]]
+            if inside:
+                axes[0].plot(
+                    [r[0] + shift for r in inside],
+                    [r[1] for r in inside],
+                    marker,
                     ms=4,
+                    ls="none",
                     color=c,
-                    mfc=c if filled else "none",
                     alpha=0.7,
-                    label=label + ("" if filled else ", beyond the bar's reach"),
+                    label=label + suffix,
+                )
+            for within in (True, False):
+                part = [r for r in kind if r[2] == within]
+                if not part:
+                    continue
+                axes[1].plot(
+                    [r[3] for r in part],
+                    [r[1] for r in part],
+                    marker,
+                    ms=4,
+                    ls="none",
+                    color=c,
+                    mfc=c if within or lost else "none",
+                    alpha=0.7 if within else 0.45,
+                    label=label + suffix + ("" if within else ", beyond the bar's reach"),
                 )
     for ax in axes:
         ax.axhline(target, color="k", lw=0.9, ls="--", label=f"target {target:g} cm")
         ax.set_yscale("log")
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=8, loc="upper left")
+        ax.legend(fontsize=7, loc="lower right")
     axes[0].set_xlabel("switched on at, s")
-    axes[0].set_ylabel("largest offset from the plan over the lap from the first fix, cm")
-    axes[0].set_title("within the bar's reach at the switch")
+    axes[0].set_ylabel("largest offset from the plan, lap from the first fix, cm")
+    axes[0].set_title("switched within the bar's reach", fontsize=10)
     axes[1].set_xlabel("the vehicle's offset from the plan at the switch, cm")
-    axes[1].set_title("against the offset at the switch")
-    fig.suptitle(title)
+    axes[1].set_title("every switch, against the offset at it", fontsize=10)
+    fig.suptitle(title, fontsize=10, y=1.03)
     _save(fig, file)
 
 
@@ -556,10 +564,10 @@ def step_outcomes(
 ) -> None:
     """Per seed, the largest offset after a disturbance; seeds that lost the line marked.
 
-    ``systems``: label → (seed, largest offset cm, line lost, stopped with the alarm) per run;
-    ``reach``: label → the bar's reach, cm, drawn as a line.
+    ``systems``: label → (seed, largest offset cm, line lost after the disturbance, line lost
+    before it) per run; ``reach``: label → the bar's reach, cm, drawn as a line.
     """
-    fig, ax = _subplots((9.0, 4.0))
+    fig, ax = _subplots((9.0, 4.6))
     count = max(len(systems), 1)
     width = 0.8 / count
     for index, (label, runs) in enumerate(systems.items()):
@@ -567,17 +575,15 @@ def step_outcomes(
         x = np.asarray([r[0] for r in runs], dtype=float) + (index - (count - 1) / 2) * width
         values = np.asarray([r[1] for r in runs], dtype=float)
         lost = np.asarray([r[2] for r in runs], dtype=bool)
-        ax.bar(x[~lost], values[~lost], width, color=c, label=f"{label}: line kept")
-        if np.any(lost):
-            ax.bar(
-                x[lost],
-                values[lost],
-                width,
-                color="none",
-                edgecolor=c,
-                hatch="//",
-                label=f"{label}: line lost, stopped with the alarm",
-            )
+        before = np.asarray([r[3] for r in runs], dtype=bool)
+        groups = (
+            (~lost & ~before, {"color": c}, "line kept"),
+            (lost & ~before, {"color": "none", "edgecolor": c, "hatch": "//"}, "line lost"),
+            (before, {"color": "0.85", "edgecolor": c}, "line lost before the step"),
+        )
+        for mask, style, text in groups:
+            if np.any(mask):
+                ax.bar(x[mask], values[mask], width, label=f"{label}: {text}", **style)
         if label in reach:
             ax.axhline(reach[label], color=c, lw=0.8, ls=":", label=f"the bar's reach ({label})")
     ax.set_yscale("log")
@@ -586,7 +592,7 @@ def step_outcomes(
     ax.set_ylabel("largest offset from the plan, cm")
     ax.set_title(title, fontsize=10)
     ax.grid(True, axis="y", alpha=0.3)
-    ax.legend(fontsize=7, loc="upper left")
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2)
     _save(fig, file)
 
 

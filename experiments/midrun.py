@@ -321,11 +321,17 @@ def run(ctx: Context) -> Section:
     figure_files = ["midrun_switch.png", "midrun_drift_step.png"]
     figures.switch_scatter(
         ctx.out / figure_files[0],
-        f"{PATH}: improved mode switched on mid-run, largest offset over the lap from the "
-        f"first fix ({seeds_note(ctx.seeds)})",
+        f"{PATH}, {ctx.config.budget} budget: the improved mode switched on mid-run\n"
+        f"largest offset over the lap from the first fix ({seeds_note(ctx.seeds)})",
         {
             improved_label(p): [
-                (r.switch_s, _cm(r.max_first_lap_m), r.in_reach, _cm(r.offset_at_switch_m))
+                (
+                    r.switch_s,
+                    _cm(r.max_first_lap_m),
+                    r.in_reach,
+                    _cm(r.offset_at_switch_m),
+                    r.line_lost,
+                )
                 for r in switches[p]
             ]
             for p in ctx.profiles
@@ -338,7 +344,13 @@ def run(ctx: Context) -> Section:
         f"the next {STEP_RUN_S:g} s per seed",
         {
             improved_label(p): [
-                (r.seed, _cm(r.max_after_step_m), r.line_lost, r.stopped_by_alarm) for r in steps[p]
+                (
+                    r.seed,
+                    _cm(r.max_after_step_m),
+                    r.line_lost and r.state_at_step != "lost",
+                    r.state_at_step == "lost",
+                )
+                for r in steps[p]
             ]
             for p in ctx.profiles
         },

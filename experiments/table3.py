@@ -102,17 +102,25 @@ def first_lap(results: Sequence[RunResult], key: str, closed: bool = True) -> li
     return values
 
 
-def stops(runs: Sequence[RunResult]) -> dict[str, Any]:
+def stops(runs: Sequence[RunResult], closed: bool = True) -> dict[str, Any]:
     """The runs that did not drive all their laps: the seeds stopped with the alarm raised (a
-    lost line), when, and the seeds that ran out of time."""
+    lost line), when the line was lost and when the run ended, and the seeds that ran out of
+    time. A run stopped with the alarm ends when the twin reports it stalled (the guidance's
+    ``stall_after_s`` after the stop); it lost its line that long in the ``lost`` state before."""
     stopped = [r for r in runs if r.figures.get("stopped_by_alarm")]
+    ended = [float(r.figures["duration_s"]) for r in stopped]
+    lost_at = [
+        float(r.figures["duration_s"]) - float(r.figures.get("time_lost_s", 0.0)) for r in stopped
+    ]
+    done = [float(len(r.laps)) if closed else float(bool(r.figures["completed"])) for r in runs]
     return {
         "incomplete_seeds": [r.seed for r in runs if not r.figures["completed"]],
         "stopped_by_alarm_seeds": [r.seed for r in stopped],
-        "stopped_at_s": spread([float(r.figures["duration_s"]) for r in stopped]).as_dict(),
+        "stopped_at_s": spread(ended).as_dict(),
+        "line_lost_at_s": spread(lost_at).as_dict(),
         "line_lost": sum(int(r.figures.get("line_lost", 0)) for r in runs),
         "silent_losses": sum(int(r.figures.get("silent_losses", 0)) for r in runs),
-        "laps_completed": spread([float(len(r.laps)) for r in runs]).as_dict(),
+        "laps_completed": spread(done).as_dict(),
     }
 
 
@@ -128,7 +136,7 @@ def mode_entry(runs: Sequence[RunResult], path: str, mode: str) -> dict[str, Any
         "nails_read": spread(per_seed(runs, "nails_read")).as_dict(),
         "nails_missed": spread(per_seed(runs, "nails_missed")).as_dict(),
         "completed": all(bool(r.figures["completed"]) for r in runs),
-        "stops": stops(runs),
+        "stops": stops(runs, is_closed(path)),
     }
     if path in PAPER_CM:
         entry["paper_cm"] = {"x": PAPER_CM[path][mode][0], "y": PAPER_CM[path][mode][1]}
@@ -375,21 +383,25 @@ def stop_note(path: str, label: str, e: dict[str, Any]) -> str | None:
         return None
     parts = []
     if stopped:
-        at = stop["stopped_at_s"]
-        when = (
-            f"t = {at['min']:.1f}–{at['max']:.1f} s" if at["n"] > 1 else f"t = {at['mean']:.1f} s"
-        )
         parts.append(
-            f"{len(stopped)} of {n} seeds lost the line and stopped with the alarm raised "
-            f"({when}; seeds {_seed_list(stopped)})"
+            f"{len(stopped)} of {n} seeds lost the line (at {_when(stop['line_lost_at_s'])}) and "
+            f"stopped with the alarm raised (the run ended at {_when(stop['stopped_at_s'])}, "
+            f"when the twin reported the stall; seeds {_seed_list(stopped)})"
         )
     if others:
         parts.append(f"{len(others)} ran out of time (seeds {_seed_list(others)})")
     laps = stop["laps_completed"]
+    done = "laps completed" if is_closed(path) else "runs that reached the end"
     return (
-        f"{path}, {label}: {'; '.join(parts)}; laps completed {laps['mean']:.1f} on average; "
+        f"{path}, {label}: {'; '.join(parts)}; {done} {laps['mean']:.1f} on average; "
         f"{stop['silent_losses']} silent losses"
     )
+
+
+def _when(at: dict[str, Any]) -> str:
+    if at["n"] > 1 and at["max"] - at["min"] >= 0.05:
+        return f"t = {at['min']:.1f}–{at['max']:.1f} s"
+    return f"t = {at['mean']:.1f} s"
 
 
 def _seed_list(seeds: Sequence[int], most: int = 12) -> str:
@@ -543,7 +555,11 @@ def run(ctx: Context) -> Section:
             figures.per_lap(
                 ctx.out / lap_file,
                 f"{path}: mean deviation lap by lap (mean and 95 % CI over seeds)",
-                {label: e["per_lap"] for label, e in _systems(summary[path])},
+                {
+                    label if e["per_lap"] else f"{label} (no lap completed)": e["per_lap"]
+                    for label, e in _systems(summary[path])
+                },
+                log=True,
             )
             figure_files.append(lap_file)
 

@@ -94,7 +94,7 @@ def test_table3_reports_the_targets_and_the_instrument(table3_laps: Path) -> Non
     assert "lap 1" in md and "lap 2" in md
     assert "target 40–60 %" in md and "target ≥ 60 %" in md and "within ×1.5" in md
     assert "an option of the metric, not of the vehicle" in md
-    assert "lost the line and stopped with the alarm raised" in md
+    assert "stopped with the alarm raised" in md
     data = _load(table3_laps / "table3.json")
     for run in data["runs"]:
         assert run["measured_mean_abs_x_dev_m"] >= 0.0

@@ -13,7 +13,7 @@ from typing import Any
 import pytest
 
 from experiments import main
-from experiments.drive import SilentLossWatch, drive
+from experiments.drive import MAX_OFFSET, X_DEV, Y_DEV, SilentLossWatch, drive
 from experiments.endurance import path_configs
 from experiments.midrun import drift_step, switch_on
 from twin import ModeConfig, PathConfig, Twin, TwinConfig
@@ -41,10 +41,13 @@ def test_the_deviation_is_the_twins_own_where_its_search_holds() -> None:
     while not (snap := twin.advance(config.rates.guidance_every)).finished:
         pass
     metrics = snap.metrics
-    assert result.figures["mean_abs_x_dev_m"] == metrics.mean_abs_x_dev_m
-    assert result.figures["mean_abs_y_dev_m"] == metrics.mean_abs_y_dev_m
-    assert result.figures["max_cross_track_m"] == metrics.max_cross_track_m
-    assert result.figures["tracking_reseated"] == 0
+    figures = result.figures
+    assert figures["tracking_reseated"] == 0
+    assert figures[X_DEV] == figures["mean_abs_x_dev_m"] == metrics.mean_abs_x_dev_m
+    assert figures[Y_DEV] == figures["mean_abs_y_dev_m"] == metrics.mean_abs_y_dev_m
+    assert figures[MAX_OFFSET] == figures["max_cross_track_m"] == metrics.max_cross_track_m
+    lap = result.laps[0]
+    assert lap["plan_mean_abs_x_dev_m"] == lap["mean_abs_x_dev_m"] == metrics.mean_abs_x_dev_m
 
 
 def test_a_lap_closed_decimetres_off_is_measured_against_the_plan() -> None:
@@ -58,7 +61,7 @@ def test_a_lap_closed_decimetres_off_is_measured_against_the_plan() -> None:
     for x, y, offset in zip(trace.true_x_m, trace.true_y_m, trace.cross_track_m, strict=True):
         near = path.nearest(float(x), float(y))
         assert abs(offset) == pytest.approx(math.hypot(x - near.x, y - near.y), abs=1e-3)
-    assert result.figures["max_cross_track_m"] < 0.5
+    assert result.figures[MAX_OFFSET] < 0.5 and result.figures["tracking_reseated"] > 0
 
 
 def test_the_silent_loss_watch() -> None:
@@ -87,7 +90,7 @@ def test_the_extended_profile_holds_for_laps(path: str) -> None:
         assert figures["completed"] and figures["laps"] == 2
         assert figures["stalls"] == 0 and figures["silent_losses"] == 0
         assert figures["line_lost"] == 0
-        assert figures["max_cross_track_m"] <= 0.05
+        assert figures[MAX_OFFSET] <= 0.05
 
 
 def test_the_paper_profile_stops_with_the_alarm_not_silently() -> None:

@@ -155,13 +155,18 @@ def test_montecarlo_drives_the_runs_table3_drives(
     table3 stored are read, not driven again (all but the first seed's, which carry traces)."""
     out = tmp_path / "shared"
     args = ["--paths", "trapezoid", "--out", out, "--jobs", "1", "--no-progress"]
-    assert _run("table3", "--seeds", "2", *args) == 0
+    # One lap of the extended profile, as the Monte Carlo drives (table3 drives both, 5 laps).
+    one_lap = ["--profile", "extended", "--laps", "1"]
+    assert _run("table3", "--seeds", "2", *one_lap, *args) == 0
     capsys.readouterr()
     assert _run("montecarlo", "--seeds", str(SEEDS), "--tolerance-cm", "1", *args, "--resume") == 0
     assert f"runs: {2 * (SEEDS - 1)} computed, 2 read from" in capsys.readouterr().out
     table3 = _load(out / "table3.json")["runs"]
+    # table3's rows also say which profile ran and give the lap; the runs' figures are the same.
     assert _load(out / "montecarlo.json")["runs"][:2] == [
-        r for r in table3 if r["mode"] == "improved"
+        {k: v for k, v in r.items() if k not in ("profile", "per_lap")}
+        for r in table3
+        if r["mode"] == "improved"
     ]
     mine = _load(montecarlo_dir / "montecarlo.json")
     again = _load(out / "montecarlo.json")

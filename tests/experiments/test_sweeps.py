@@ -27,8 +27,10 @@ from experiments.drive import drive
 from experiments.store import code_digest, result_modules
 
 ROOT = Path(__file__).resolve().parents[2]
-TABLE3 = ["table3", "--seeds", "2", "--jobs", "2"]
-#: table3 --seeds 2: two paths, two modes, two seeds.
+#: One profile and one lap (table3's defaults drive both profiles, the trapezoid five laps).
+ONE_LAP = ["--profile", "extended", "--laps", "1"]
+TABLE3 = ["table3", "--seeds", "2", *ONE_LAP, "--jobs", "2"]
+#: table3 --seeds 2, one profile: two paths, two modes, two seeds.
 TABLE3_RUNS = 8
 DEADLINE_S = 300.0
 COUNTS = re.compile(r"runs: (\d+) computed, (\d+) read from")
@@ -226,7 +228,8 @@ def test_a_changed_configuration_is_not_mixed_with_old_runs(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     out = tmp_path / "out"
-    args = ["table3", "--seeds", "1", "--paths", "trapezoid", "--jobs", "1", "--no-progress"]
+    args = ["table3", "--seeds", "1", "--paths", "trapezoid", *ONE_LAP, "--jobs", "1"]
+    args.append("--no-progress")
     first = tmp_path / "first.yaml"
     first.write_text("gyro:\n  drift: {bias_dps: 0.1}\n")
     second = tmp_path / "second.yaml"
