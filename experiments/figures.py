@@ -487,7 +487,9 @@ def nees(
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8, loc="upper left")
     axes[-1, 0].set_xlabel("time, s")
-    fig.suptitle(title, y=1.0 + 0.04 / len(panels))
+    height = 3.2 * len(panels)
+    fig.subplots_adjust(top=1.0 - 0.85 / height, hspace=0.3)
+    fig.suptitle(title, y=1.0 - 0.12 / height)
     _save(fig, file)
 
 
