@@ -61,8 +61,8 @@ from server.scene.palette import (
     FLASH_RGB,
     GHOST_RGB,
     INERTIAL_RGB,
+    NAIL_BATCH_RGB,
     NAIL_RADIUS_M,
-    NAIL_RGB,
     PATH_RGB,
     PATH_THICKNESS_M,
     TRAIL_POINT_M,
@@ -618,8 +618,9 @@ class SceneNodes:
             faces,
             batched_wxyzs=wxyzs,
             batched_positions=positions,
-            batched_colors=NAIL_RGB,
+            batched_colors=NAIL_BATCH_RGB,
             lod="off",  # a few dozen triangles: nothing to simplify
+            flat_shading=True,  # the caps lit as flat discs, not rounded into the sides
             cast_shadow=False,
             receive_shadow=False,
         )

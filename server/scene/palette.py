@@ -32,6 +32,10 @@ WHEEL_RGB: Final[Rgb] = (40, 40, 40)
 BAR_RGB: Final[Rgb] = (220, 40, 40)
 GHOST_RGB: Final[Rgb] = (120, 190, 255)
 NAIL_RGB: Final[Rgb] = (120, 120, 135)
+#: The nails' grey as the batched node is given it: viser lights the instances of a batched
+#: mesh much brighter than a single mesh of the same colour (their colours are taken as linear
+#: values), so the grey that reads as NAIL_RGB on the floor is given darker.
+NAIL_BATCH_RGB: Final[Rgb] = (40, 40, 52)
 #: Colour of a flashing nail by the kind of reading.
 FLASH_RGB: Final[Mapping[str, Rgb]] = {
     "read": (255, 205, 0),

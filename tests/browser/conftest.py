@@ -145,12 +145,12 @@ def _defaults(service: Service) -> None:
                 assert stop.status_code == 200
 
 
-#: A straight run of 14 m with a nail every metre on the map, three of them gone from the
+#: A straight run of 8 m with a nail every metre on the map, three of them gone from the
 #: floor (tests/twin/test_line.py's gap): the line is lost at the third missing nail, some 13 s
 #: in, the vehicle stops with the alarm raised, and 20 s later it is reported stalled.
 LINE_GAP_SCENARIO: dict[str, Any] = {
-    "path": {"waypoints": [[0.0, 0.0], [14.0, 0.0]], "closed": False},
-    "nails": {"nails": [{"x_m": 0.5 + i, "y_m": 0.0, "removed": 4 <= i <= 6} for i in range(13)]},
+    "path": {"waypoints": [[0.0, 0.0], [8.0, 0.0]], "closed": False},
+    "nails": {"nails": [{"x_m": 0.5 + i, "y_m": 0.0, "removed": 4 <= i <= 6} for i in range(8)]},
     "nail_navigation": {"on_lost": "stop"},
 }
 

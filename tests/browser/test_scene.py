@@ -1,7 +1,9 @@
 """The viser scene in headless Chromium: it renders, holds the twin's nodes and its legend,
-follows a path change made from the dashboard, and shows a compare twin beside the main one."""
+follows a path change made from the dashboard, shows a compare twin beside the main one, and
+raises the alarm when the guide line is lost."""
 
 import io
+import time
 from typing import Any
 
 import msgspec
@@ -17,7 +19,9 @@ WANTED = {
     "/agv/sensor_bar",
     "/ghost/body",
     "/path",
-    "/nails/0",
+    "/nails",
+    "/nail_label",
+    "/agv/alarm",
     "/trails/dead_reckoning",
     "/compare/agv/body",
 }
@@ -83,6 +87,30 @@ def faded_in(page: Any) -> bool:
     return ImageStat.Stat(screenshot(page)).stddev[0] > 30.0
 
 
+def settled(page: Any) -> Any:
+    """A condition for :func:`poll`: the view has stopped fading in (two screenshots in a row
+    with nearly the same contrast, and not a blank one), whatever the scene holds."""
+    last: list[float] = []
+
+    def condition() -> bool:
+        image = screenshot(page)
+        contrast = ImageStat.Stat(image).stddev[0]
+        steady = bool(last) and abs(contrast - last[-1]) < 0.5
+        last.append(contrast)
+        return steady and not_blank(image)
+
+    return condition
+
+
+def dismiss_the_software_webgl_notice(page: Any) -> None:
+    """Close viser's "software WebGL" notice, which covers a corner of the view in headless
+    Chromium (a browser with a GPU shows none)."""
+    close = page.locator("#webgl-software-rendering button")
+    if close.count():
+        close.first.click()
+        close.wait_for(state="detached")
+
+
 def open_scene(service: Service, page: Any) -> SceneMessages:
     messages = SceneMessages(page)
     page.goto(service.viser_url)
@@ -91,20 +119,22 @@ def open_scene(service: Service, page: Any) -> SceneMessages:
 
 
 def poll(page: Any, condition: Any, timeout_ms: int = 30000) -> None:
-    """Wait for a Python-side condition while the page keeps running its event loop."""
-    waited = 0
+    """Wait for a Python-side condition while the page keeps running its event loop (the
+    deadline in wall time: a condition that takes a screenshot takes seconds on a busy
+    machine)."""
+    deadline = time.monotonic() + timeout_ms / 1000.0
     while not condition():
-        if waited > timeout_ms:
+        if time.monotonic() > deadline:
             raise AssertionError("timed out")
         page.wait_for_timeout(100)
-        waited += 100
 
 
 def test_the_scene_renders_the_vehicle_path_nails_and_legend(service: Service, page: Any) -> None:
     messages = open_scene(service, page)
     poll(page, lambda: messages.names() >= WANTED)
-    nails = {n for n in messages.names() if n.startswith("/nails/")}
-    assert len(nails) == len(service.get("/api/path")["nails"])
+    # Every nail is an instance of one batched node: no node of its own.
+    assert not {n for n in messages.names() if n.startswith("/nails/")}
+    assert messages.count("/nails") >= 1
     poll(page, lambda: any("planned path" in text for text in messages.markdown()))
     legend = next(text for text in messages.markdown() if "planned path" in text)
     assert "dead reckoning" in legend and "compare twin" in legend
@@ -112,6 +142,7 @@ def test_the_scene_renders_the_vehicle_path_nails_and_legend(service: Service, p
     poll(page, lambda: not_blank(screenshot(page)))
     if not service.offers("/api/compare"):
         poll(page, lambda: faded_in(page))
+        dismiss_the_software_webgl_notice(page)
         page.screenshot(path=str(DOCS / "scene.png"))
 
 
@@ -126,6 +157,7 @@ def test_a_compare_twin_shows_beside_the_main_one(service: Service, page: Any) -
     poll(page, lambda: any("compare: conventional" in text for text in messages.markdown()))
     page.wait_for_timeout(6000)  # trails apart to look at
     poll(page, lambda: faded_in(page))
+    dismiss_the_software_webgl_notice(page)
     page.screenshot(path=str(DOCS / "scene.png"))
     assert service.http.delete("/api/compare").status_code == 200
     poll(page, lambda: messages.visible("/compare") is False)
@@ -150,8 +182,27 @@ def test_a_path_change_from_the_dashboard_shows_in_the_scene(
         poll(scene, lambda: len(service.get("/api/path")["nails"]) > before)
         path = service.get("/api/path")
         assert path["preset"] is None and path["closed"]
-        nails = len(path["nails"])
-        poll(scene, lambda: messages.count(f"/nails/{nails - 1}") >= 1)
+        poll(scene, lambda: messages.count("/nails") >= 2)  # the new path's nails, at once
         assert messages.count("/path") >= 2  # built at start, rebuilt for the new path
     finally:
         context.close()
+
+
+def test_a_lost_line_turns_the_vehicle_red_in_a_red_ring(line_gap: Service, page: Any) -> None:
+    service = line_gap
+    messages = open_scene(service, page)
+    poll(page, lambda: messages.names() >= WANTED)
+    poll(page, lambda: any("line **locked**" in text for text in messages.markdown()))
+    assert messages.visible("/agv/alarm") is not True
+    assert service.http.post("/api/sim/resume").status_code == 200
+    poll(page, lambda: any("line **LOST**" in text for text in messages.markdown()), 60000)
+    poll(page, lambda: messages.visible("/agv/alarm") is True)
+    status = next(text for text in messages.markdown() if "line **LOST**" in text)
+    assert "stopped, alarm raised" in status
+    dismiss_the_software_webgl_notice(page)
+    # Closer, as a user would zoom in on the alarm (the path's framing is 10 m away).
+    page.mouse.move(520, 500)
+    for _ in range(6):
+        page.mouse.wheel(0, -200)
+    poll(page, settled(page))
+    page.screenshot(path=str(DOCS / "scene-line-lost.png"))

@@ -37,7 +37,6 @@ from server.scene import (
     FLASH_SLOTS,
     HOLD_S,
     LABEL_S,
-    NAIL_RGB,
     WARN_RGB,
     SceneStartError,
     TwinScene,
@@ -508,7 +507,7 @@ def test_a_nail_flashes_and_is_labelled(scene: TwinScene, clock: FakeClock) -> N
     np.testing.assert_allclose(flash.position[:2], NAILS[1])
     assert scene.flashing == {1}
     # The nails themselves stay as they are: lighting one sends one small node, not the map.
-    assert tuple(scene.node("/nails").batched_colors.reshape(-1)) == NAIL_RGB
+    assert tuple(scene.node("/nails").batched_colors.reshape(-1)) == palette.NAIL_BATCH_RGB
     label = scene.node("/nail_label")
     assert label.visible and scene.labels_shown == {"1"}
     assert "+4.2 mm" in label.text and "-2.1 mm" in label.text
