@@ -254,6 +254,7 @@ class TimeChart {
 
   markers(ctx, store, t0, t1, x, plotH, w, labelsAt = PLOT.top + 10) {
     const axis = PLOT.top + plotH;
+    const rows = []; // per row of labels, where its last label ends
     for (const mark of store.marksIn(t0, t1)) {
       const xx = Math.round(x(mark.t)) + 0.5;
       const colour = MARK_COLOURS[mark.level] || MARK_COLOUR;
@@ -264,9 +265,13 @@ class TimeChart {
         ctx.fillStyle = colour;
         const text = mark.text;
         const tw = ctx.measureText(text).width;
-        // Right of its line, or left of it where the plot ends.
-        const tx = xx + 3 + tw <= w - PLOT.right ? xx + 3 : xx - 3 - tw;
-        ctx.fillText(text, Math.max(PLOT.left, tx), labelsAt);
+        // Right of its line, or left of it where the plot ends; on the first row where it
+        // clears the labels before it (marks a moment apart would write over each other).
+        const tx = Math.max(PLOT.left, xx + 3 + tw <= w - PLOT.right ? xx + 3 : xx - 3 - tw);
+        let row = rows.findIndex((end) => tx > end + 4);
+        if (row < 0) row = rows.length < 3 ? rows.length : 0;
+        rows[row] = tx + tw;
+        ctx.fillText(text, tx, labelsAt + 12 * row);
       }
     }
     for (const nail of store.nailsIn(t0, t1)) {

@@ -90,6 +90,11 @@ def test_a_lost_line_cannot_be_missed(line_gap: Service, page: Any) -> None:
     page.wait_for_function("document.title.endsWith('· LINE LOST, STALLED')")
     page.select_option("#tl-span", "60")  # the whole run, its marks with it
     page.screenshot(path=str(DOCS / "dashboard-line-lost.png"))
+    # At a phone's width the banner wraps rather than widening the page.
+    page.set_viewport_size({"width": 390, "height": 844})
+    page.wait_for_function("document.documentElement.scrollWidth <= 390")
+    assert page.locator("#alarm").bounding_box()["width"] <= 390
+    page.set_viewport_size({"width": 1500, "height": 1000})
 
     # Played back, the recording shows the same: the banner says it is the recording's.
     stopped = service.http.post(f"/api/recordings/{recording_id}/stop")

@@ -278,10 +278,13 @@ def test_a_recording_is_played_back_and_scrubbed(service: Service, page: Any) ->
     started = float(page.evaluate(SIM_TIME))
     # Longer than what the first load fetches (the span shown and a lookahead of 20 s).
     page.wait_for_function(f"{SIM_TIME} > {started + 45}", timeout=60000)
+    (recording_id,) = [
+        r["id"] for r in service.get("/api/recordings")["recordings"] if r["state"] == "recording"
+    ]
     page.click("#rec-stop")
-    item = page.locator("#recordings li[data-state=finished]").first
+    # This recording's item (earlier tests' recordings may be listed too).
+    item = page.locator(f"#recordings li[data-id='{recording_id}'][data-state=finished]")
     item.wait_for()
-    recording_id = item.get_attribute("data-id")
     info = next(r for r in service.get("/api/recordings")["recordings"] if r["id"] == recording_id)
     link = item.locator("a.rec-download")
     assert link.get_attribute("href") == f"/api/recordings/{recording_id}"
