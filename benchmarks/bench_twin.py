@@ -154,10 +154,10 @@ def main() -> None:
             cold = _run(checkout, ["startup"], env={"NUMBA_CACHE_DIR": cache})
             warm = _run(checkout, ["startup"], env={"NUMBA_CACHE_DIR": cache})
         print(
-            f"  {name:8s} import {cold['import']:.2f} s; first twin built in "
-            f"{cold['build']:.2f} s, its first second {cold['first_second']:.2f} s with the "
-            f"kernels compiled, {warm['first_second']:.2f} s loaded from the cache "
-            f"(import {warm['import']:.2f} s)"
+            f"  {name:8s} kernels compiled: import {cold['import']:.2f} s, first twin built "
+            f"{cold['build']:.2f} s, its first second {cold['first_second']:.2f} s; loaded "
+            f"from the cache: {warm['import']:.2f} s, {warm['build']:.2f} s, "
+            f"{warm['first_second']:.2f} s"
         )
 
 
