@@ -428,14 +428,8 @@ class IncrementalPid:
         return float(self._x[kernels.PID_U])
 
     def update(self, setpoint: float, measurement: float) -> float:
-        """One controller sample: the new output u(k), V.
-
-        Anti-windup: in the incremental form the controller's only memory of its integral is
-        u(k−1). Carrying the clamped value means the integral stops growing while the output
-        sits at the limit, and the first increment of the other sign leaves the limit at once;
-        carrying the unclamped sum would keep accumulating error (windup) and hold the output
-        at the limit long after the error has changed sign.
-        """
+        """One controller sample: the new output u(k), V (clamped, and carried clamped as
+        u(k−1): the anti-windup, see :func:`twin.kernels.pid_step`)."""
         return float(
             kernels.pid_update(self._x, 0, self._c, 0, float(setpoint), float(measurement))
         )
