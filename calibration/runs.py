@@ -18,15 +18,12 @@ import numpy as np
 
 from twin import Twin, TwinConfig
 
-#: A run is stopped this long after the last asked time at the latest, s (it is not needed).
-MARGIN_S = 0.0
-
 
 def trajectory_run(config: TwinConfig, seed: int, times_s: Sequence[float]) -> dict[str, Any]:
     """The true pose (``x_m``, ``y_m``, ``yaw_rad``) at ``times_s`` of a run of ``config``."""
     twin = Twin(config, seed)
     chunk = config.rates.guidance_every
-    end_s = float(max(times_s)) + MARGIN_S
+    end_s = float(max(times_s))
     snap = twin.snapshot()
     t = [snap.t_s]
     x = [snap.true_pose.x_m]
