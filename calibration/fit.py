@@ -428,7 +428,8 @@ class Calibrator:
         covariance_u, correlation = self._uncertainty(jacobian, fitted_prediction)
         if identified and n_seeds < len(identified) + 2:
             self.warnings.append(
-                f"{n_seeds} seeds for {len(identified)} fitted parameters: the seed-to-seed "
+                f"{n_seeds} seeds for {len(identified)} fitted "
+                f"parameter{'' if len(identified) == 1 else 's'}: the seed-to-seed "
                 "covariance behind the uncertainties has rank at most "
                 f"{n_seeds - 1}, so σ is a rough estimate and the correlations are not to be "
                 f"trusted (use at least {len(identified) + 2} seeds, 10 or more for σ)"
