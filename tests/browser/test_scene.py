@@ -105,10 +105,16 @@ def settled(page: Any) -> Any:
 def dismiss_the_software_webgl_notice(page: Any) -> None:
     """Close viser's "software WebGL" notice, which covers a corner of the view in headless
     Chromium (a browser with a GPU shows none)."""
-    close = page.locator("#webgl-software-rendering button")
-    if close.count():
-        close.first.click()
-        close.wait_for(state="detached")
+    # A click from the page's own script: Playwright's click also waits for navigations,
+    # which a busy software renderer can hold up for longer than its timeout.
+    if page.evaluate(
+        """() => {
+            const close = document.querySelector("#webgl-software-rendering button");
+            if (close) close.click();
+            return close !== null;
+        }"""
+    ):
+        page.wait_for_function("document.getElementById('webgl-software-rendering') === null")
 
 
 def open_scene(service: Service, page: Any) -> SceneMessages:
