@@ -37,6 +37,7 @@ from calibration.output import SCENARIO_META_KEY, fit_id, scenario_tree, write_a
 from calibration.parameters import FitSpec, ParameterError, resolve
 from calibration.problem import Problem
 from calibration.targets import TargetError, TrajectoryTarget, load_target
+from experiments.cli import UsageError, non_negative_int, positive_int
 from experiments.cluster import ClusterError
 from experiments.runner import EXECUTORS, Runner, default_jobs
 from experiments.store import RunStore, StoreError
@@ -46,30 +47,6 @@ from twin.scenario import build_config, read_tree, scenario_from_tree
 DEFAULT_SEEDS = 10
 DEFAULT_OUT = "calibration-results"
 PROG = "agv-twin calibrate"
-
-
-class UsageError(ValueError):
-    """A command-line value that cannot be used; the message says which and why."""
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError as error:
-        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from error
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
-    return value
-
-
-def _non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError as error:
-        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from error
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be 0 or more, got {value}")
-    return value
 
 
 def _fraction(text: str) -> float:
@@ -144,15 +121,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--seeds",
-        type=_positive_int,
+        type=positive_int,
         default=DEFAULT_SEEDS,
         metavar="N",
         help=f"seeds per evaluation, the same at every one (default {DEFAULT_SEEDS}; at least 2)",
     )
-    parser.add_argument("--first-seed", type=_non_negative_int, default=0, metavar="S")
+    parser.add_argument("--first-seed", type=non_negative_int, default=0, metavar="S")
     parser.add_argument(
         "--laps",
-        type=_positive_int,
+        type=positive_int,
         default=1,
         metavar="N",
         help="laps per run of a closed path of a table (default 1, as the paper measured); the "
@@ -175,7 +152,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--max-evaluations",
-        type=_positive_int,
+        type=positive_int,
         default=DEFAULT_MAX_EVALUATIONS,
         metavar="N",
         help=f"evaluations the optimiser may make (default {DEFAULT_MAX_EVALUATIONS})",
@@ -198,7 +175,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--executor", choices=EXECUTORS, default="processes")
     parser.add_argument("--scheduler", default=None, metavar="ADDRESS")
-    parser.add_argument("--jobs", type=_positive_int, default=None, metavar="J")
+    parser.add_argument("--jobs", type=positive_int, default=None, metavar="J")
     parser.add_argument(
         "--resume",
         action="store_true",

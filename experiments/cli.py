@@ -118,7 +118,7 @@ class UsageError(ValueError):
     """A command-line value that cannot be used; the message says which and why."""
 
 
-def _positive_int(text: str) -> int:
+def positive_int(text: str) -> int:
     try:
         value = int(text)
     except ValueError as error:
@@ -128,7 +128,7 @@ def _positive_int(text: str) -> int:
     return value
 
 
-def _non_negative_int(text: str) -> int:
+def non_negative_int(text: str) -> int:
     try:
         value = int(text)
     except ValueError as error:
@@ -177,14 +177,14 @@ def _common_options(default_seeds: int) -> argparse.ArgumentParser:
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument(
         "--seeds",
-        type=_positive_int,
+        type=positive_int,
         default=default_seeds,
         metavar="N",
         help=f"number of seeds (default {default_seeds}); every mode runs the same seeds",
     )
     common.add_argument(
         "--first-seed",
-        type=_non_negative_int,
+        type=non_negative_int,
         default=0,
         metavar="S",
         help="the first seed (default 0): the seeds are S … S+N−1",
@@ -206,7 +206,7 @@ def _common_options(default_seeds: int) -> argparse.ArgumentParser:
     )
     common.add_argument(
         "--jobs",
-        type=_positive_int,
+        type=positive_int,
         default=None,
         metavar="J",
         help="processes to run on, or workers of the local Dask cluster (default: all cores; "
@@ -341,7 +341,7 @@ def _laps_option(default: int | None) -> argparse.ArgumentParser:
     laps = argparse.ArgumentParser(add_help=False)
     laps.add_argument(
         "--laps",
-        type=_positive_int,
+        type=positive_int,
         default=default,
         metavar="N",
         help="laps per run of a closed path "
