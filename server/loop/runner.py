@@ -177,6 +177,16 @@ class SimLoop(CommandHandling):
         that drives :meth:`tick` and :meth:`execute` itself)."""
         self._aio = asyncio.get_running_loop()
         twins = await self._build(self.config, self.seed)
+        # The twin's compiled kernels compile on their first steps (seconds, once per install:
+        # numba caches them). A throwaway twin takes them here, in a worker thread, so that the
+        # loop's clock does not start with that time slipped.
+        try:
+            await asyncio.to_thread(
+                self._factory(self.config, self.seed).advance, self.config.rates.guidance_every
+            )
+        except Exception:
+            # A twin that fails at once fails again in the loop, which reports it (fault).
+            log.debug("the warm-up twin failed", exc_info=True)
         self._install(twins, self.config, self.seed)
         self._next_frame = self._clock()
         self._publish_all()
