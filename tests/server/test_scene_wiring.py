@@ -28,7 +28,8 @@ def names(messages: list[dict[str, Any]]) -> set[str]:
 
 def test_the_scene_follows_the_service(live: LiveServer) -> None:
     nails = len(live.get("/api/path")["nails"])
-    wanted = {"/agv/body", "/ghost/body", "/path", f"/nails/{nails - 1}"}
+    # The nails are one batched node.
+    wanted = {"/agv/body", "/ghost/body", "/path", "/nails"}
     with scene_socket(live) as ws:
         messages = _receive_until(ws, lambda m: wanted <= names(m))
         poses = [m for m in messages if m.get("name") == "/agv" and "position" in m]
@@ -37,7 +38,8 @@ def test_the_scene_follows_the_service(live: LiveServer) -> None:
         assert response.status_code == 200
         curve_nails = len(response.json()["nails"])
         assert curve_nails > nails
-        _receive_until(ws, lambda m: f"/nails/{curve_nails - 1}" in names(m))
+        # The path and its nails are drawn anew for the new path.
+        _receive_until(ws, lambda m: {"/path", "/nails"} <= names(m))
 
 
 def test_the_scene_gui_steers_through_the_queue(live: LiveServer) -> None:
