@@ -19,34 +19,13 @@ import itertools
 import json
 import math
 import os
-import signal
-import socket
-import subprocess
-import sys
-import tempfile
 import time
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import httpx
 import websockets
-
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        port: int = sock.getsockname()[1]
-        return port
-
-
-def rss_mb(pid: int) -> float:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) / 1024.0
-    return math.nan
+from service import free_port, rss_mb, service
 
 
 @dataclass
@@ -244,35 +223,9 @@ def main() -> None:
     parser.add_argument("--settle", type=float, default=3.0, help="seconds watched after each")
     parser.add_argument("--only", nargs="*", choices=sorted(ATTACKS), help="attacks to run")
     args = parser.parse_args()
-    port = free_port()
     scene = ["--viser-port", str(free_port())] if args.scene else ["--no-scene"]
-    log = Path(tempfile.mkstemp(prefix="bench-attacks-", suffix=".log")[1])
-    environ = {k: v for k, v in os.environ.items() if not k.startswith("AGV_TWIN_")}
-    environ["AGV_TWIN_RECORDINGS_DIR"] = tempfile.mkdtemp(prefix="bench-attacks-")
-    with log.open("w") as out:
-        process = subprocess.Popen(
-            [sys.executable, "-m", "server.cli", "serve", "--port", str(port), *scene],
-            cwd=ROOT,
-            env=environ,
-            stdout=out,
-            stderr=subprocess.STDOUT,
-        )
-    base = f"http://127.0.0.1:{port}"
-    try:
-        deadline = time.monotonic() + 120
-        while True:
-            try:
-                if httpx.get(f"{base}/healthz", timeout=5).status_code == 200:
-                    break
-            except httpx.TransportError:
-                pass
-            if time.monotonic() > deadline or process.poll() is not None:
-                raise SystemExit(f"the service did not start; see {log}")
-            time.sleep(0.5)
-        asyncio.run(run(args, base, process.pid))
-    finally:
-        process.send_signal(signal.SIGTERM)
-        process.wait(timeout=30)
+    with service(scene) as served:
+        asyncio.run(run(args, served.base, served.process.pid))
 
 
 if __name__ == "__main__":

@@ -18,17 +18,11 @@ Prints the figures; asserts nothing. ``python benchmarks/bench_dashboard.py --he
 
 import argparse
 import os
-import socket
-import subprocess
-import sys
-import tempfile
-import time
 from pathlib import Path
 from typing import Any
 
-import httpx
+from service import free_port, service
 
-ROOT = Path(__file__).resolve().parents[1]
 CHROMIUM = os.environ.get("AGV_TWIN_CHROMIUM", "/usr/bin/chromium")
 CHROMIUM_ARGS = [
     "--no-sandbox",
@@ -62,27 +56,6 @@ COUNTERS = """
   };
 })();
 """
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        port: int = sock.getsockname()[1]
-        return port
-
-
-def wait_healthy(base: str, process: subprocess.Popen[bytes], timeout_s: float = 60.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if process.poll() is not None:
-            raise SystemExit("the service exited before it answered")
-        try:
-            if httpx.get(f"{base}/healthz", timeout=2).status_code == 200:
-                return
-        except httpx.TransportError:
-            pass
-        time.sleep(0.2)
-    raise SystemExit("the service never answered /healthz")
 
 
 def sample(page: Any, seconds: float) -> tuple[float, float]:
@@ -164,35 +137,11 @@ def main() -> None:
         help="where the 3-D scene is (default: each in turn)",
     )
     args = parser.parse_args()
-    port, viser_port = free_port(), free_port()
-    base = f"http://127.0.0.1:{port}"
-    descriptor, log_name = tempfile.mkstemp(prefix="agv-twin-bench-", suffix=".log")
-    environ = {k: v for k, v in os.environ.items() if not k.startswith("AGV_TWIN_")}
-    if args.static is not None:
-        environ["AGV_TWIN_STATIC_DIR"] = str(args.static.resolve())
-    with os.fdopen(descriptor, "w") as log:
-        process = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "server.cli",
-                "serve",
-                "--port",
-                str(port),
-                "--viser-port",
-                str(viser_port),
-                "--speed",
-                str(args.speed),
-                "--log-level",
-                "warning",
-            ],
-            cwd=ROOT,
-            env=environ,
-            stdout=log,
-            stderr=subprocess.STDOUT,
-        )
-    try:
-        wait_healthy(base, process)
+    viser_port = free_port()
+    serve_args = ["--viser-port", str(viser_port), "--speed", str(args.speed)]
+    serve_args += ["--log-level", "warning"]
+    env = {} if args.static is None else {"AGV_TWIN_STATIC_DIR": str(args.static.resolve())}
+    with service(serve_args, env=env, startup_s=60.0) as served:
         print(
             f"dashboard redraws per chart per second, Chromium {CHROMIUM} with software WebGL,"
             f" speed ×{args.speed:g}, {args.window:g} s windows",
@@ -200,14 +149,13 @@ def main() -> None:
         )
         placements = PLACEMENTS if args.placement == "all" else (args.placement,)
         for placement in placements:
-            run(placement, base, f"http://127.0.0.1:{viser_port}/", args.minutes, args.window)
-    finally:
-        process.terminate()
-        try:
-            process.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            process.kill()
-        Path(log_name).unlink(missing_ok=True)
+            run(
+                placement,
+                served.base,
+                f"http://127.0.0.1:{viser_port}/",
+                args.minutes,
+                args.window,
+            )
 
 
 if __name__ == "__main__":

@@ -26,10 +26,6 @@ import asyncio
 import itertools
 import json
 import os
-import socket
-import subprocess
-import sys
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -40,55 +36,8 @@ import msgspec
 import viser
 import websockets
 import zstandard
+from service import ROOT, free_port, service
 from websockets.typing import Subprotocol
-
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        port: int = sock.getsockname()[1]
-        return port
-
-
-def start_service(
-    root: Path, port: int, viser_port: int, log: Path, *, scene: bool
-) -> subprocess.Popen[bytes]:
-    env = {k: v for k, v in os.environ.items() if not k.startswith("AGV_TWIN_")}
-    env.update(
-        {
-            "PYTHONPATH": str(root),
-            "PYTHONUNBUFFERED": "1",
-            "AGV_TWIN_RECORDINGS_DIR": tempfile.mkdtemp(prefix="agv-twin-bench-rec-"),
-        }
-    )
-    command = [sys.executable, "-m", "server.cli", "serve", "--port", str(port)]
-    command += ["--viser-port", str(viser_port), "--seed", "1", "--log-level", "warning"]
-    if not scene:
-        command.append("--no-scene")
-    with log.open("w") as out:
-        return subprocess.Popen(
-            command,
-            cwd=root,
-            env=env,
-            stdout=out,
-            stderr=subprocess.STDOUT,
-        )
-
-
-def wait_healthy(base: str, process: subprocess.Popen[bytes], timeout_s: float = 90.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if process.poll() is not None:
-            raise SystemExit("the service exited before it answered")
-        try:
-            if httpx.get(f"{base}/healthz", timeout=2).status_code == 200:
-                return
-        except httpx.TransportError:
-            pass
-        time.sleep(0.2)
-    raise SystemExit("the service did not answer")
 
 
 def decode_viser(raw: bytes) -> list[dict[str, Any]]:
@@ -160,73 +109,68 @@ def path_body(nails: int, offset_m: float) -> dict[str, Any]:
 
 
 async def bench(args: argparse.Namespace) -> None:
-    port, viser_port = free_port(), free_port()
-    log = Path(tempfile.mkstemp(prefix="agv-twin-bench-scene-", suffix=".log")[1])
+    viser_port = free_port()
     scene = not args.no_scene
-    process = start_service(Path(args.root).resolve(), port, viser_port, log, scene=scene)
-    base = f"http://127.0.0.1:{port}"
-    tasks: list[asyncio.Task[None]] = []
-    try:
-        wait_healthy(base, process)
-        watcher = Watcher()
-        clients = [SceneClient() for _ in range(args.scene_clients if scene else 0)]
-        tasks.append(asyncio.create_task(watcher.follow(f"ws://127.0.0.1:{port}/ws/telemetry")))
-        for client in clients:
-            tasks.append(asyncio.create_task(client.follow(f"ws://127.0.0.1:{viser_port}")))
-        await asyncio.wait_for(watcher.ready.wait(), 30)
-        for client in clients:
-            await asyncio.wait_for(client.ready.wait(), 30)
-        await asyncio.sleep(args.after)  # the first scene and the stream settle
-        last_nail = {"/nails", f"/nails/{args.nails - 1}"}
-        print(
-            f"{args.nails} nails, {len(clients)} scene client(s)"
-            f"{'' if scene else ' (no scene: the service alone)'}, "
-            f"root {Path(args.root).resolve()}, load {os.getloadavg()[0]:.2f}"
-        )
-        print("change  put_s  gap_ms  fps  fps_before  scene_s  scene_kB  scene_msgs")
-        async with httpx.AsyncClient(base_url=base, timeout=300.0) as http:
-            for repeat in range(args.repeats):
-                body = path_body(args.nails, 0.05 * (repeat % 2))
-                before = [(c.bytes_in, c.messages) for c in clients]
-                start = time.monotonic()
-                response = await http.put(
-                    "/api/path",
-                    content=json.dumps(body).encode(),
-                    headers={"Content-Type": "application/json"},
-                )
-                answered = time.monotonic()
-                if response.status_code != 200:
-                    raise SystemExit(f"PUT /api/path → {response.status_code}: {response.text}")
-                deadline = answered + max(args.after, 60.0)
-                while time.monotonic() < deadline and not all(
-                    max((c.arrived.get(n, 0.0) for n in last_nail), default=0.0) > start
-                    for c in clients
-                ):
-                    await asyncio.sleep(0.02)
-                scene_done = max(
-                    (max(c.arrived.get(n, 0.0) for n in last_nail) for c in clients),
-                    default=answered,
-                )
-                stop = max(answered, scene_done) + args.after
-                await asyncio.sleep(max(0.0, stop - time.monotonic()))
-                gap, fps = watcher.window(start, stop)
-                _, fps_before = watcher.window(start - (stop - start), start)
-                kb = (clients[0].bytes_in - before[0][0]) / 1e3 if clients else 0.0
-                msgs = clients[0].messages - before[0][1] if clients else 0
-                print(
-                    f"{repeat + 1:>6}  {answered - start:5.2f}  {gap * 1e3:6.0f}  {fps:4.1f}"
-                    f"  {fps_before:10.1f}  {scene_done - start:7.2f}  {kb:8.0f}  {msgs:10d}"
-                )
-    finally:
-        for task in tasks:
-            task.cancel()
-        await asyncio.gather(*tasks, return_exceptions=True)
-        process.terminate()
+    serve_args = ["--viser-port", str(viser_port), "--seed", "1", "--log-level", "warning"]
+    if not scene:
+        serve_args.append("--no-scene")
+    with service(serve_args, root=Path(args.root).resolve(), startup_s=90.0) as served:
+        port, base = served.port, served.base
+        tasks: list[asyncio.Task[None]] = []
         try:
-            process.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            process.kill()
-        log.unlink(missing_ok=True)
+            watcher = Watcher()
+            clients = [SceneClient() for _ in range(args.scene_clients if scene else 0)]
+            tasks.append(asyncio.create_task(watcher.follow(f"ws://127.0.0.1:{port}/ws/telemetry")))
+            for client in clients:
+                tasks.append(asyncio.create_task(client.follow(f"ws://127.0.0.1:{viser_port}")))
+            await asyncio.wait_for(watcher.ready.wait(), 30)
+            for client in clients:
+                await asyncio.wait_for(client.ready.wait(), 30)
+            await asyncio.sleep(args.after)  # the first scene and the stream settle
+            last_nail = {"/nails", f"/nails/{args.nails - 1}"}
+            print(
+                f"{args.nails} nails, {len(clients)} scene client(s)"
+                f"{'' if scene else ' (no scene: the service alone)'}, "
+                f"root {Path(args.root).resolve()}, load {os.getloadavg()[0]:.2f}"
+            )
+            print("change  put_s  gap_ms  fps  fps_before  scene_s  scene_kB  scene_msgs")
+            async with httpx.AsyncClient(base_url=base, timeout=300.0) as http:
+                for repeat in range(args.repeats):
+                    body = path_body(args.nails, 0.05 * (repeat % 2))
+                    before = [(c.bytes_in, c.messages) for c in clients]
+                    start = time.monotonic()
+                    response = await http.put(
+                        "/api/path",
+                        content=json.dumps(body).encode(),
+                        headers={"Content-Type": "application/json"},
+                    )
+                    answered = time.monotonic()
+                    if response.status_code != 200:
+                        raise SystemExit(f"PUT /api/path → {response.status_code}: {response.text}")
+                    deadline = answered + max(args.after, 60.0)
+                    while time.monotonic() < deadline and not all(
+                        max((c.arrived.get(n, 0.0) for n in last_nail), default=0.0) > start
+                        for c in clients
+                    ):
+                        await asyncio.sleep(0.02)
+                    scene_done = max(
+                        (max(c.arrived.get(n, 0.0) for n in last_nail) for c in clients),
+                        default=answered,
+                    )
+                    stop = max(answered, scene_done) + args.after
+                    await asyncio.sleep(max(0.0, stop - time.monotonic()))
+                    gap, fps = watcher.window(start, stop)
+                    _, fps_before = watcher.window(start - (stop - start), start)
+                    kb = (clients[0].bytes_in - before[0][0]) / 1e3 if clients else 0.0
+                    msgs = clients[0].messages - before[0][1] if clients else 0
+                    print(
+                        f"{repeat + 1:>6}  {answered - start:5.2f}  {gap * 1e3:6.0f}  {fps:4.1f}"
+                        f"  {fps_before:10.1f}  {scene_done - start:7.2f}  {kb:8.0f}  {msgs:10d}"
+                    )
+        finally:
+            for task in tasks:
+                task.cancel()
+            await asyncio.gather(*tasks, return_exceptions=True)
 
 
 def main(argv: list[str] | None = None) -> int:

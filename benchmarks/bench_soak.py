@@ -24,24 +24,18 @@ commands sent, log errors, non-finite metrics. Asserts nothing. Loopback only.
 
 import argparse
 import asyncio
-import contextlib
 import json
 import math
-import os
 import random
-import socket
-import subprocess
 import sys
-import tempfile
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import httpx
 import websockets
+from service import free_port, rss_mb, service
 
-ROOT = Path(__file__).resolve().parents[1]
 #: Simulated seconds discarded before the memory slope is fitted (caches, arenas warm up).
 WARMUP_SIM_S = 120.0
 
@@ -58,20 +52,6 @@ class Tally:
     client_errors: int = 0
     behaviours: dict[str, int] = field(default_factory=dict)
     non_finite: list[str] = field(default_factory=list)
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        port: int = sock.getsockname()[1]
-        return port
-
-
-def rss_mb(pid: int) -> float:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) / 1024.0
-    return math.nan
 
 
 def non_finite(value: Any, where: str = "") -> list[str]:
@@ -232,40 +212,11 @@ def main() -> int:
     parser.add_argument("--no-scene", action="store_true", help="without the viser scene")
     args = parser.parse_args()
 
-    port = free_port()
-    log = Path(tempfile.mkstemp(prefix="agv-twin-soak-", suffix=".log")[1])
-    env = {k: v for k, v in os.environ.items() if not k.startswith("AGV_TWIN_")}
-    command = [sys.executable, "-m", "server.cli", "serve", "--port", str(port)]
-    command += ["--speed", str(args.speed), "--log-level", "info"]
-    command += ["--no-scene"] if args.no_scene else ["--viser-port", str(free_port())]
-    with log.open("w") as out:
-        process = subprocess.Popen(
-            command, cwd=ROOT, env={**env, "PYTHONUNBUFFERED": "1"}, stdout=out, stderr=out
-        )
-    base = f"http://127.0.0.1:{port}"
-    try:
-        deadline = time.monotonic() + 30
-        while True:
-            if process.poll() is not None:
-                print(log.read_text(), file=sys.stderr)
-                return 1
-            with contextlib.suppress(httpx.TransportError):
-                if httpx.get(f"{base}/healthz", timeout=5).status_code == 200:
-                    break
-            if time.monotonic() > deadline:
-                print("the server did not come up", file=sys.stderr)
-                return 1
-            time.sleep(0.1)
-        result = asyncio.run(soak(args, base, process.pid))
-    finally:
-        process.terminate()
-        try:
-            process.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
-    text = log.read_text(errors="replace")
-    log.unlink(missing_ok=True)
+    serve_args = ["--speed", str(args.speed), "--log-level", "info"]
+    serve_args += ["--no-scene"] if args.no_scene else ["--viser-port", str(free_port())]
+    with service(serve_args) as served:
+        result = asyncio.run(soak(args, served.base, served.process.pid))
+    text = served.output()
     errors = [
         line
         for line in text.splitlines()
