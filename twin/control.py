@@ -268,11 +268,11 @@ def _gains_at(config: SpeedControllerConfig, dt: float) -> tuple[float, float, f
     return gains.kp, gains.ki * ratio, gains.kd / ratio
 
 
-class FuzzyTuner:
+class FuzzyTuner(kernels.ArrayPart):
     """Fuzzy inference of (Δkp, Δki, Δkd) from (e, ec); ``tune`` is the hot path
     (:func:`twin.kernels.fuzzy_tune`, on the constants and tables laid out there)."""
 
-    __slots__ = ("_c", "_h", "_inv_h", "_ke", "_kec", "_n", "_tables", "config")
+    __slots__ = ("_h", "_inv_h", "_ke", "_kec", "_n", "_tables", "config")
 
     def __init__(self, config: FuzzyConfig) -> None:
         self.config = config
@@ -312,11 +312,6 @@ class FuzzyTuner:
         rows += [[float(index) for index in table] for table in labels]
         self._tables: FloatArray = np.array(rows)
 
-    def _keep_in(self, params: FloatArray) -> None:
-        """Keep the constants in this array from now on (a drive's own)."""
-        params[:] = self._c
-        self._c = params
-
     @property
     def input_gains(self) -> tuple[float, float]:
         """(K_e, K_ec): universe units per rad/s of error and per rad/s² of its rate."""
@@ -344,7 +339,7 @@ class FuzzyTuner:
         return float(dkp), float(dki), float(dkd)
 
 
-class IncrementalPid:
+class IncrementalPid(kernels.ArrayPart):
     """The incremental PID of eq. 10 with output limits; ``update`` is the hot path
     (:func:`twin.kernels.pid_update`, on the state laid out there).
 
@@ -354,7 +349,7 @@ class IncrementalPid:
     form changes gain without a bump.
     """
 
-    __slots__ = ("_c", "_x", "config", "dt")
+    __slots__ = ("config", "dt")
 
     _STATE = kernels.PID_STATE
     _PARAMS = kernels.PID_PARAMS
@@ -368,13 +363,6 @@ class IncrementalPid:
         self._c: FloatArray = np.zeros(self._PARAMS)
         self._c[kernels.PID_LIMIT] = float(config.output_limit_v)
         self.set_gains(*_gains_at(config, self.dt))
-
-    def _keep_in(self, state: FloatArray, params: FloatArray) -> None:
-        """Keep the state and the constants in these arrays from now on (a drive's own)."""
-        state[:] = self._x
-        params[:] = self._c
-        self._x = state
-        self._c = params
 
     @property
     def kp(self) -> float:

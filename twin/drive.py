@@ -48,35 +48,19 @@ class WheelDrive:
         p: FloatArray = np.zeros(kernels.WHEEL_PARAMS)
         p[kernels.WHEEL_DT] = dt
         self.motor = DcMotor(motor, load_inertia_kgm2, dt)
-        self.motor._keep_in(
-            s[kernels.WHEEL_MOTOR : kernels.WHEEL_MOTOR + kernels.MOTOR_STATE],
-            p[kernels.WHEEL_P_MOTOR : kernels.WHEEL_P_MOTOR + kernels.MOTOR_PARAMS],
-        )
+        self.motor._keep_in(p, kernels.WHEEL_P_MOTOR, s, kernels.WHEEL_MOTOR)
         self.encoder = Encoder(encoder, dt)
-        self.encoder._keep_in(
-            p[kernels.WHEEL_P_ENCODER : kernels.WHEEL_P_ENCODER + kernels.ENCODER_PARAMS]
-        )
+        self.encoder._keep_in(p, kernels.WHEEL_P_ENCODER)
         self._plain = IncrementalPid(speed_control, dt)
-        self._plain._keep_in(
-            s[kernels.WHEEL_PLAIN : kernels.WHEEL_PLAIN + kernels.PID_STATE],
-            p[kernels.WHEEL_P_PLAIN : kernels.WHEEL_P_PLAIN + kernels.PID_PARAMS],
-        )
+        self._plain._keep_in(p, kernels.WHEEL_P_PLAIN, s, kernels.WHEEL_PLAIN)
         self._fuzzy = FuzzyPid(speed_control, dt)
-        self._fuzzy._keep_in(
-            s[kernels.WHEEL_FUZZY_PID : kernels.WHEEL_FUZZY_PID + kernels.FUZZY_PID_STATE],
-            p[kernels.WHEEL_P_FUZZY_PID : kernels.WHEEL_P_FUZZY_PID + kernels.FUZZY_PID_PARAMS],
-        )
-        self._fuzzy.tuner._keep_in(
-            p[kernels.WHEEL_P_TUNER : kernels.WHEEL_P_TUNER + kernels.TUNER_PARAMS]
-        )
+        self._fuzzy._keep_in(p, kernels.WHEEL_P_FUZZY_PID, s, kernels.WHEEL_FUZZY_PID)
+        self._fuzzy.tuner._keep_in(p, kernels.WHEEL_P_TUNER)
         backlash = motor.backlash_deg * math.pi / 180.0
         self._play: Backlash | None = None
         if backlash > 0.0:
             self._play = Backlash(backlash)
-            self._play._keep_in(
-                s[kernels.WHEEL_BACKLASH : kernels.WHEEL_BACKLASH + kernels.BACKLASH_STATE],
-                p[kernels.WHEEL_P_BACKLASH : kernels.WHEEL_P_BACKLASH + kernels.BACKLASH_PARAMS],
-            )
+            self._play._keep_in(p, kernels.WHEEL_P_BACKLASH, s, kernels.WHEEL_BACKLASH)
             p[kernels.WHEEL_HAS_BACKLASH] = 1.0
         self._s = s
         self._p = p

@@ -39,6 +39,34 @@ IntArray = npt.NDArray[np.int64]
 _Function = TypeVar("_Function", bound=Callable[..., Any])
 
 
+class ArrayPart:
+    """A part whose constants (``_c``) and, where it has them, float state (``_x``) are the small
+    arrays the functions here read. A drive train gathers its parts' arrays into blocks of two
+    of its own, so that one call steps them all: :meth:`_keep_in`."""
+
+    __slots__ = ("_c", "_x")
+
+    _c: FloatArray
+    _x: FloatArray
+
+    def _keep_in(
+        self,
+        params: FloatArray,
+        params_at: int,
+        state: FloatArray | None = None,
+        state_at: int = 0,
+    ) -> None:
+        """Keep the constants from ``params[params_at]`` on (and the state from
+        ``state[state_at]``), in blocks of their own size, with the values they hold now."""
+        block = params[params_at : params_at + self._c.size]
+        block[:] = self._c
+        self._c = block
+        if state is not None:
+            block = state[state_at : state_at + self._x.size]
+            block[:] = self._x
+            self._x = block
+
+
 def _compiled(function: _Function) -> _Function:
     """``function`` compiled on its first call (and cached), with its signature kept for
     type checking. (numba's own inlining of callees into compiled callers would save a few

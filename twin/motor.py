@@ -133,14 +133,14 @@ def zoh_matrices(
     return E[:2, :2], E[:2, 2:]
 
 
-class DcMotor:
+class DcMotor(kernels.ArrayPart):
     """One drive wheel's motor, advanced by ``step(voltage)`` every ``dt`` seconds.
 
     Its state and the precomputed ZOH coefficients are small arrays (laid out in
     :mod:`twin.kernels`, whose :func:`~twin.kernels.motor_step` steps them).
     """
 
-    __slots__ = ("_c", "_k", "_n", "_x", "config", "dt", "load_inertia_kgm2")
+    __slots__ = ("_k", "_n", "config", "dt", "load_inertia_kgm2")
 
     def __init__(self, config: MotorConfig, load_inertia_kgm2: float, dt: float) -> None:
         if not (math.isfinite(load_inertia_kgm2) and load_inertia_kgm2 >= 0.0):
@@ -163,13 +163,6 @@ class DcMotor:
         c[kernels.MOTOR_INV_N] = 1.0 / self._n
         self._c: FloatArray = c
         self._x: FloatArray = np.zeros(kernels.MOTOR_STATE)
-
-    def _keep_in(self, state: FloatArray, params: FloatArray) -> None:
-        """Keep the state and the constants in these arrays from now on (a drive's own)."""
-        state[:] = self._x
-        params[:] = self._c
-        self._x = state
-        self._c = params
 
     @property
     def total_inertia_kgm2(self) -> float:
@@ -222,7 +215,7 @@ class DcMotor:
         return bool(self._x[kernels.MOTOR_SATURATED])
 
 
-class Backlash:
+class Backlash(kernels.ArrayPart):
     """The play between a gearbox's output and the wheel it drives (kinematic backlash).
 
     The wheel's angle θ_w stays within ±b/2 of the output's θ_g and moves only when the output
@@ -232,7 +225,7 @@ class Backlash:
     forward), so a start forward has no play to cross. (:func:`twin.kernels.backlash_turn`.)
     """
 
-    __slots__ = ("_c", "_x")
+    __slots__ = ()
 
     def __init__(self, backlash_rad: float) -> None:
         if not (math.isfinite(backlash_rad) and backlash_rad >= 0.0):
@@ -241,13 +234,6 @@ class Backlash:
         self._c: FloatArray = np.array([half])
         # θ_w − θ_g, within ±b/2.
         self._x: FloatArray = np.array([-half])
-
-    def _keep_in(self, state: FloatArray, params: FloatArray) -> None:
-        """Keep the state and the constants in these arrays from now on (a drive's own)."""
-        state[:] = self._x
-        params[:] = self._c
-        self._x = state
-        self._c = params
 
     @property
     def lead_rad(self) -> float:

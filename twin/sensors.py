@@ -56,14 +56,14 @@ class EncoderConfig(FrozenModel):
     )
 
 
-class Encoder:
+class Encoder(kernels.ArrayPart):
     """One wheel's incremental encoder: quantised count and windowed speed estimate.
 
     Its counts are an integer array and its constants a small one (laid out in
     :mod:`twin.kernels`, whose :func:`~twin.kernels.encoder_sample` reads it).
     """
 
-    __slots__ = ("_c", "_n", "_rad_per_count")
+    __slots__ = ("_n", "_rad_per_count")
 
     def __init__(self, config: EncoderConfig, dt: float) -> None:
         counts_per_rad = config.counts_per_wheel_rev / (2.0 * math.pi)
@@ -74,11 +74,6 @@ class Encoder:
         c[kernels.ENCODER_SPEED_GAIN] = self._rad_per_count / (window * dt)
         self._c: FloatArray = c
         self._n: IntArray = np.zeros(kernels.ENCODER_WINDOW + window, dtype=np.int64)
-
-    def _keep_in(self, params: FloatArray) -> None:
-        """Keep the constants in this array from now on (a drive's own)."""
-        params[:] = self._c
-        self._c = params
 
     @property
     def count(self) -> int:
