@@ -4,61 +4,23 @@ back on the same ports it follows the new run (the old run's nail readings gone)
 embedded scene connects again by itself (viser's own page retries only while it has the
 focus, which an iframe does not)."""
 
-import os
-import signal
-import subprocess
-import sys
-import tempfile
-from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import AbstractContextManager
 from pathlib import Path
 from typing import Any
 
-import httpx
 import pytest
 
 from tests.browser.conftest import CHROMIUM, CHROMIUM_ARGS
-from tests.server.conftest import ROOT, free_port, wait_for
+from tests.server.conftest import free_port
+from tests.server.procs import Served, serve
 
 SIM_TIME = "Number(document.getElementById('sim-time').textContent)"
 
 
-@contextmanager
-def serve_on(port: int, viser_port: int) -> Iterator[subprocess.Popen[bytes]]:
+def serve_on(port: int, viser_port: int) -> AbstractContextManager[Served]:
     """``agv-twin serve`` on the given ports until the block ends (SIGTERM, then SIGKILL)."""
-    log = Path(tempfile.mkstemp(prefix="agv-twin-restart-", suffix=".log")[1])
-    environ = {k: v for k, v in os.environ.items() if not k.startswith("AGV_TWIN_")}
-    environ["PYTHONUNBUFFERED"] = "1"
-    args = ["--port", str(port), "--viser-port", str(viser_port), "--speed", "4"]
-    with log.open("w") as out:
-        process = subprocess.Popen(
-            [sys.executable, "-m", "server.cli", "serve", *args, "--log-level", "warning"],
-            cwd=ROOT,
-            env=environ,
-            stdout=out,
-            stderr=subprocess.STDOUT,
-        )
-
-    def healthy() -> bool:
-        if process.poll() is not None:
-            raise AssertionError(f"the server exited:\n{log.read_text(errors='replace')}")
-        try:
-            return httpx.get(f"http://127.0.0.1:{port}/healthz", timeout=5).status_code == 200
-        except httpx.TransportError:
-            return False
-
-    try:
-        wait_for(healthy, what="the server's /healthz")
-        yield process
-    finally:
-        if process.poll() is None:
-            process.send_signal(signal.SIGTERM)
-            try:
-                process.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                process.kill()
-                process.wait()
-        log.unlink(missing_ok=True)
+    args = ["--viser-port", str(viser_port), "--speed", "4", "--log-level", "warning"]
+    return serve(args, port=port)
 
 
 class SceneSockets:

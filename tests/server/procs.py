@@ -35,9 +35,12 @@ class Served:
 
 
 @contextmanager
-def serve(args: Sequence[str] = (), env: dict[str, str] | None = None) -> Iterator[Served]:
-    """A running service; stopped (SIGTERM, then SIGKILL) on leaving."""
-    port = free_port()
+def serve(
+    args: Sequence[str] = (), env: dict[str, str] | None = None, port: int | None = None
+) -> Iterator[Served]:
+    """A running service (on ``port``, or a free one); stopped (SIGTERM, then SIGKILL) on
+    leaving."""
+    port = free_port() if port is None else port
     log = Path(tempfile.mkstemp(prefix="agv-twin-serve-", suffix=".log")[1])
     environ = {k: v for k, v in os.environ.items() if not k.startswith("AGV_TWIN_")}
     # Recordings a test (or a fuzzer) starts go to a folder of the test's, not the user's.
