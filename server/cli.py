@@ -140,39 +140,30 @@ def exit_now() -> None:
     os._exit(0)
 
 
-def _experiment(argv: list[str]) -> int:
-    # The package itself is light; a missing dependency of the `experiments` extra is
-    # reported (exit 2, naming the extra) by its main().
-    try:
-        experiments = importlib.import_module("experiments")
-    except ImportError as exc:
-        missing = isinstance(exc, ModuleNotFoundError) and exc.name == "experiments"
-        reason = "it is not part of this installation" if missing else str(exc)
-        print(f"agv-twin experiment: cannot import experiments: {reason}", file=sys.stderr)
-        return 2
-    result = experiments.main(argv)
-    return result if isinstance(result, int) else 0
+#: Sub-commands that belong to a package of their own, with its own parser (--help included).
+PACKAGE_COMMANDS = {"experiment": "experiments", "calibrate": "calibration"}
 
 
-def _calibrate(argv: list[str]) -> int:
+def _package_command(command: str, argv: list[str]) -> int:
+    # The packages themselves are light; a missing dependency of the `experiments` extra is
+    # reported (exit 2, naming the extra) by their main().
+    package = PACKAGE_COMMANDS[command]
     try:
-        calibration = importlib.import_module("calibration")
+        module = importlib.import_module(package)
     except ImportError as exc:
-        missing = isinstance(exc, ModuleNotFoundError) and exc.name == "calibration"
+        missing = isinstance(exc, ModuleNotFoundError) and exc.name == package
         reason = "it is not part of this installation" if missing else str(exc)
-        print(f"agv-twin calibrate: cannot import calibration: {reason}", file=sys.stderr)
+        print(f"agv-twin {command}: cannot import {package}: {reason}", file=sys.stderr)
         return 2
-    result = calibration.main(argv)
+    result = module.main(argv)
     return result if isinstance(result, int) else 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    # Everything after `experiment` belongs to the experiments' own parser, --help included.
-    if argv and argv[0] == "experiment":
-        return _experiment(argv[1:])
-    if argv and argv[0] == "calibrate":
-        return _calibrate(argv[1:])
+    # Everything after `experiment` or `calibrate` belongs to that package's own parser.
+    if argv and argv[0] in PACKAGE_COMMANDS:
+        return _package_command(argv[0], argv[1:])
     parser = _parser()
     args = parser.parse_args(argv)
     if args.command == "serve":
