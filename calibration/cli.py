@@ -37,11 +37,16 @@ from calibration.output import SCENARIO_META_KEY, fit_id, scenario_tree, write_a
 from calibration.parameters import FitSpec, ParameterError, resolve
 from calibration.problem import Problem
 from calibration.targets import TargetError, TrajectoryTarget, load_target
-from experiments.cli import UsageError, non_negative_int, positive_int
-from experiments.cluster import ClusterError
+from experiments.cli import (
+    RUN_FAILURES,
+    UsageError,
+    non_negative_int,
+    positive_int,
+    run_failure,
+)
 from experiments.runner import EXECUTORS, Runner, default_jobs
-from experiments.store import RunStore, StoreError
-from twin import BUDGET_NAMES, PROFILE_NAMES, ConfigFileError, TwinConfig, TwinDivergedError
+from experiments.store import RunStore
+from twin import BUDGET_NAMES, PROFILE_NAMES, ConfigFileError, TwinConfig
 from twin.scenario import build_config, read_tree, scenario_from_tree
 
 DEFAULT_SEEDS = 10
@@ -387,14 +392,8 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 130
-    except TwinDivergedError as error:
-        print(f"{PROG}: a run diverged: {error}", file=sys.stderr)
-        return 1
-    except ClusterError as error:
-        print(f"{PROG}: {error}", file=sys.stderr)
-        return 1
-    except StoreError as error:
-        print(f"{PROG}: the run store: {error}", file=sys.stderr)
+    except RUN_FAILURES as error:
+        print(f"{PROG}: {run_failure(error)}", file=sys.stderr)
         return 1
     except OSError as error:
         print(f"{PROG}: cannot write the results: {error}", file=sys.stderr)

@@ -114,6 +114,20 @@ HELP = {
 ALL = tuple(name for name in EXPERIMENTS if name not in ("endurance", "montecarlo", "midrun"))
 
 
+#: What stops a sweep of runs (exit status 1): a run whose twin diverged, a cluster that cannot
+#: run this code, a run store that cannot be used.
+RUN_FAILURES = (TwinDivergedError, ClusterError, StoreError)
+
+
+def run_failure(error: Exception) -> str:
+    """One line on what stopped the runs (one of :data:`RUN_FAILURES`)."""
+    if isinstance(error, TwinDivergedError):
+        return f"a run diverged: {error}"
+    if isinstance(error, StoreError):
+        return f"the run store: {error}"
+    return str(error)
+
+
 class UsageError(ValueError):
     """A command-line value that cannot be used; the message says which and why."""
 
@@ -499,14 +513,8 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 130
-    except TwinDivergedError as error:
-        print(f"agv-twin experiment: a run diverged: {error}", file=sys.stderr)
-        return 1
-    except ClusterError as error:
-        print(f"agv-twin experiment: {error}", file=sys.stderr)
-        return 1
-    except StoreError as error:
-        print(f"agv-twin experiment: the run store: {error}", file=sys.stderr)
+    except RUN_FAILURES as error:
+        print(f"agv-twin experiment: {run_failure(error)}", file=sys.stderr)
         return 1
     except BrokenPipeError:
         # The reader of stdout went away (| head). Point stdout at /dev/null so that the flush
