@@ -31,8 +31,14 @@ MODE_COLOURS = {
 
 
 def colour(name: str, index: int = 0) -> str:
-    """The colour of a system (mode, or mode and profile), else the cycle's ``index``-th."""
-    return MODE_COLOURS.get(name, f"C{(index + 2) % 10}")
+    """The colour of a system (mode, or mode and profile, with or without a note in
+    parentheses after it), else the cycle's ``index``-th."""
+    return MODE_COLOURS.get(_system(name), f"C{(index + 2) % 10}")
+
+
+def _system(label: str) -> str:
+    """A figure label without the note in parentheses after the system's name."""
+    return label.split(" (", 1)[0]
 
 
 def _subplots(figsize: tuple[float, float], *args: Any, **kwargs: Any) -> tuple[Figure, Any]:
@@ -227,10 +233,12 @@ def step_responses(
         tuple[str, float, Mapping[str, tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]]]
     ],
     unit: str,
+    until_s: float | None = None,
 ) -> None:
     """Step responses of the two speed controllers (the paper's Fig. 5), one panel per test.
 
-    ``panels``: (title, target, {controller: (t_s, y)}) with y in ``unit``.
+    ``panels``: (title, target, {controller: (t_s, y)}) with y in ``unit``; ``until_s`` ends
+    the time axis there (a fast response is lost in the whole log).
     """
     fig, axes = _subplots((6.5 * len(panels), 4.2), 1, len(panels), squeeze=False)
     colours = {"fuzzy PID": "tab:blue", "plain PID": "tab:red"}
@@ -244,6 +252,8 @@ def step_responses(
         ax.set_title(title)
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8, loc="lower right")
+        if until_s is not None:
+            ax.set_xlim(0.0, 1000.0 * until_s)
     _save(fig, file)
 
 
@@ -617,8 +627,9 @@ def per_lap_max_offset(
             worst = np.asarray([row["max_cross_track_cm"]["max"] for row in rows], dtype=float)
             c = colour(label, index)
             ax.plot(laps, worst, "o-", ms=2.5, lw=1.1, color=c, label=label)
-            if label in limits:
-                ax.axhline(limits[label], color=c, lw=0.9, ls="--", label=f"limit, {label}")
+            system = _system(label)
+            if system in limits:
+                ax.axhline(limits[system], color=c, lw=0.9, ls="--", label=f"limit, {system}")
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_yscale("log")
         ax.set_xlabel("lap")

@@ -55,6 +55,8 @@ from twin.control import (
 FLUCTUATING_GYRO = {"turn_on_bias_sigma_dps": 0.02, "scale_factor_sigma": 0.03}
 GYROS = ("bias-dominated", "fluctuating")
 DEG = 180.0 / math.pi
+#: The step figure's time axis, s: both tuned loops settle within a few milliseconds.
+STEP_FIGURE_S = 0.03
 #: Nelder–Mead's budget per controller.
 MAX_EVALUATIONS = 400
 
@@ -154,6 +156,7 @@ def run(ctx: Context) -> Section:
             )
         ],
         "motor speed, r/min",
+        until_s=STEP_FIGURE_S,
     )
     t2_header = ["control", "kp / ki / kd", "overshoot", "settling", "rise", "paper"]
     t2_rows = []
@@ -185,7 +188,7 @@ def run(ctx: Context) -> Section:
                 h_rows.append(
                     [
                         kind,
-                        improved_label(profile) if key != "inertial" else "–",
+                        improved_label(profile),
                         entry["label"],
                         f"{entry['max_deg']['mean']:.2f} (median {entry['max_deg']['median']:.2f})",
                         f"{entry['rms_deg']['mean']:.2f}",
@@ -206,7 +209,7 @@ def run(ctx: Context) -> Section:
     data["heading"] = heading_summary
     data["fluctuating_gyro"] = FLUCTUATING_GYRO
     write_json(ctx.out / "revisit.json", data)
-    h_header = ["gyro", "profile", "heading source", "max error, °", "RMS error, °"]
+    h_header = ["gyro", "run of", "heading source", "max error, °", "RMS error, °"]
     caption = (
         "heading error on the course, per-seed max and RMS, means over "
         f"{seeds_note(ctx.seeds)}; the paper: inertial unit up to 5°, filter within 1°"
