@@ -22,6 +22,8 @@ from experiments.output import (
     markdown_table,
     run_variants,
     seeds_note,
+    stopped_cell,
+    stopped_seeds,
     text_table,
     write_json,
     write_text,
@@ -96,6 +98,7 @@ def summarise(
             entry[name]["heading_rms_deg"] = spread(
                 [r.figures["heading_rms_error_rad"] * 57.29577951308232 for r in runs]
             ).as_dict()
+            entry[name]["stopped_by_alarm_seeds"] = stopped_seeds(runs)
         for name in names:
             for axis in ("x_dev_cm", "y_dev_cm"):
                 base = entry["improved"][axis]["mean"]
@@ -115,6 +118,7 @@ HEADER = [
     "x: + over improved (share of gap)",
     "y: + over improved (share of gap)",
     "heading RMS, °",
+    "stopped with the alarm",
 ]
 
 
@@ -135,6 +139,7 @@ def _rows(summary: dict[str, Any]) -> list[list[str]]:
                     text += f" ({share:.0f} %)"
                 cells.append(text)
             cells.append(format_spread(Spread(**e["heading_rms_deg"]), interval=False))
+            cells.append(stopped_cell(e["stopped_by_alarm_seeds"], e["x_dev_cm"]["n"]))
             rows.append(cells)
     return rows
 
@@ -196,6 +201,14 @@ def run(ctx: Context) -> Section:
             for n in ranked
         ]
         lines.append(f"{path}: switching off one improvement, x / y: " + "; ".join(parts))
+        for name in names:
+            stopped = summary[path][name]["stopped_by_alarm_seeds"]
+            if stopped:
+                lines.append(
+                    f"{path}, {name}: {len(stopped)} of {summary[path][name]['x_dev_cm']['n']} "
+                    "runs lost the line and stopped with the alarm raised; the variant's "
+                    "figures are of the runs up to the stop, not of a lap"
+                )
     caption = (
         f"mean deviation from the planned path, cm, mean ± std over {seeds_note(ctx.seeds)}; "
         "'+ over improved' is the growth of the mean when that variant replaces the improved "

@@ -28,6 +28,7 @@ from experiments.output import (
     markdown_table,
     run_variants,
     seeds_note,
+    stopped_seeds,
     text_table,
     write_json,
     write_text,
@@ -94,6 +95,7 @@ def _deviation(runs: list[RunResult]) -> dict[str, Any]:
         "seeds_that_lost_the_line": [
             r.seed for r in runs if int(r.figures["nails_without_fix_in_row_max"]) >= 3
         ],
+        "stopped_by_alarm_seeds": stopped_seeds(runs),
     }
 
 
@@ -144,6 +146,23 @@ def _rows(summary: dict[str, Any], profile: str) -> list[list[str]]:
     return rows
 
 
+def _stops_note(summary: dict[str, Any], profile: str) -> list[str]:
+    """A line per path on the runs that stopped with the alarm raised, if any: their figures
+    are of the run up to the stop, so the shares are of that, not of a lap."""
+    lines = []
+    for path, by_profile in summary.items():
+        variants = by_profile[profile]["variants"]
+        stopped = sum(len(v["stopped_by_alarm_seeds"]) for v in variants.values())
+        total = sum(v["x_dev_cm"]["n"] for v in variants.values())
+        if stopped:
+            lines.append(
+                f"{path}: {stopped} of {total} runs of the {profile} profile lost the line and "
+                "stopped with the alarm raised; their deviations are of the run up to the stop, "
+                "and the shares of that, not of a lap."
+            )
+    return lines
+
+
 def run(ctx: Context) -> Section:
     """Run the budget study, write budget.json, budget.md and a bar chart per profile."""
     laps = ctx.laps or DEFAULT_LAPS
@@ -178,8 +197,11 @@ def run(ctx: Context) -> Section:
     tables_md: list[str] = []
     for profile in ctx.profiles:
         rows = _rows(summary, profile)
-        tables_console += [f"{profile} profile:", text_table(header, rows), ""]
+        stops = _stops_note(summary, profile)
+        tables_console += [f"{profile} profile:", text_table(header, rows), *stops, ""]
         tables_md += [f"The {profile} profile:", "", markdown_table(header, rows), ""]
+        if stops:
+            tables_md += [*stops, ""]
         name = f"budget_{profile}.png"
         groups = {}
         for path in summary:
@@ -188,7 +210,7 @@ def run(ctx: Context) -> Section:
             groups[f"{path}: alone"] = [share[s]["alone_cm"] for s in SOURCES]
         figures.share_bars(
             ctx.out / name,
-            f"the error budget, {profile} profile: each source's share of the mean deviation",
+            f"the error budget, {profile} profile, {seeds_note(ctx.seeds)}: each source's share",
             list(SOURCES),
             groups,
             "change of the mean x/y deviation, cm",

@@ -448,7 +448,7 @@ def share_bars(
 ) -> None:
     """Horizontal bars, one row per error source, one bar per group (e.g. removed from all,
     added alone), in cm."""
-    fig, ax = _subplots((8.0, 0.45 * len(sources) * max(len(groups), 1) + 1.6))
+    fig, ax = _subplots((8.0, 0.2 * len(sources) * max(len(groups), 1) + 1.6))
     n = len(groups)
     height = 0.8 / max(n, 1)
     positions = np.arange(len(sources), dtype=float)

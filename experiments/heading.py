@@ -37,6 +37,7 @@ from experiments.output import (
     markdown_table,
     run_variants,
     seeds_note,
+    stopped_seeds,
     text_table,
     verdict,
     write_json,
@@ -147,6 +148,8 @@ def summarise(grouped: dict[str, list[Any]]) -> dict[str, Any]:
             "max_deg": spread([r.figures[f"{field}_max_error_rad"] * DEG for r in runs]).as_dict(),
             "rms_deg": spread([r.figures[f"{field}_rms_error_rad"] * DEG for r in runs]).as_dict(),
         }
+    for key, _label, run, _field in SOURCES:
+        summary[key]["stopped_by_alarm_seeds"] = stopped_seeds(grouped[run])
     nails = grouped["nails"]
     summary["filter_nails"]["nails_missed"] = spread(
         [r.figures["nails_missed"] for r in nails]
@@ -203,6 +206,14 @@ def verdicts(summary: dict[str, Any]) -> list[str]:
                 "the inertial unit reaches several degrees)",
             )
         )
+    for key in ("filter_nails", "filter"):
+        stopped = summary[key].get("stopped_by_alarm_seeds", [])
+        if stopped:
+            lines.append(
+                f"NOTE: {summary[key]['label']}: {len(stopped)} of "
+                f"{summary[key]['max_deg']['n']} runs lost the line and stopped with the alarm "
+                "raised; their figures are of the run up to the stop"
+            )
     lost = summary["filter_nails"]["seeds_that_lost_the_line"]
     if lost:
         lines.append(

@@ -146,6 +146,17 @@ def seeds_note(seeds: Sequence[int]) -> str:
     return f"{len(seeds)} seeds ({seeds[0]}–{seeds[-1]})"
 
 
+def stopped_seeds(runs: Sequence[RunResult]) -> list[int]:
+    """The seeds whose vehicle stopped with the alarm raised (its line lost): their figures are
+    of the run up to the stop, not of the whole path."""
+    return [r.seed for r in runs if r.figures.get("stopped_by_alarm")]
+
+
+def stopped_cell(seeds: Sequence[int], n: int) -> str:
+    """``k of n`` runs stopped with the alarm, or ``–``."""
+    return f"{len(seeds)} of {n}" if seeds else "–"
+
+
 def verdict(ok: bool, text: str) -> str:
     """A line that says whether a target of the issue is met, and by what numbers."""
     return f"{'MET' if ok else 'NOT MET'}: {text}"

@@ -36,6 +36,7 @@ from experiments.output import (
     markdown_table,
     run_variants,
     seeds_note,
+    stopped_cell,
     text_table,
     write_json,
     write_text,
@@ -192,6 +193,7 @@ def run(ctx: Context) -> Section:
                         entry["label"],
                         f"{entry['max_deg']['mean']:.2f} (median {entry['max_deg']['median']:.2f})",
                         f"{entry['rms_deg']['mean']:.2f}",
+                        stopped_cell(entry["stopped_by_alarm_seeds"], entry["max_deg"]["n"]),
                     ]
                 )
             alone = grouped["alone"][0].trace
@@ -209,7 +211,14 @@ def run(ctx: Context) -> Section:
     data["heading"] = heading_summary
     data["fluctuating_gyro"] = FLUCTUATING_GYRO
     write_json(ctx.out / "revisit.json", data)
-    h_header = ["gyro", "run of", "heading source", "max error, °", "RMS error, °"]
+    h_header = [
+        "gyro",
+        "run of",
+        "heading source",
+        "max error, °",
+        "RMS error, °",
+        "stopped with the alarm (figures up to the stop)",
+    ]
     caption = (
         "heading error on the course, per-seed max and RMS, means over "
         f"{seeds_note(ctx.seeds)}; the paper: inertial unit up to 5°, filter within 1°"

@@ -28,6 +28,8 @@ from experiments.output import (
     markdown_table,
     run_variants,
     seeds_note,
+    stopped_cell,
+    stopped_seeds,
     text_table,
     write_json,
     write_text,
@@ -82,6 +84,7 @@ def _point(runs: Sequence[Any]) -> dict[str, Any]:
     point["nails_read"] = spread([r.figures["nails_read"] for r in runs]).as_dict()
     point["nails_missed"] = spread([r.figures["nails_missed"] for r in runs]).as_dict()
     point["completed"] = all(bool(r.figures["completed"]) for r in runs)
+    point["stopped_by_alarm_seeds"] = stopped_seeds(runs)
     return point
 
 
@@ -125,6 +128,7 @@ def _spacing_rows(summary: dict[str, Any]) -> list[list[str]]:
                     _fmt(point["y_dev_cm"]),
                     _fmt(point["max_cross_track_cm"]),
                     f"{point['nails_read']['mean']:.1f} / {point['nails_missed']['mean']:.1f}",
+                    stopped_cell(point["stopped_by_alarm_seeds"], point["x_dev_cm"]["n"]),
                 ]
             )
         conv = entry["spacing"]["conventional"]
@@ -135,6 +139,7 @@ def _spacing_rows(summary: dict[str, Any]) -> list[list[str]]:
                 _fmt(conv["x_dev_cm"]),
                 _fmt(conv["y_dev_cm"]),
                 _fmt(conv["max_cross_track_cm"]),
+                "–",
                 "–",
             ]
         )
@@ -155,6 +160,7 @@ def _drift_rows(summary: dict[str, Any]) -> list[list[str]]:
                     _fmt(imp["y_dev_cm"]),
                     _fmt(conv["x_dev_cm"]),
                     _fmt(conv["y_dev_cm"]),
+                    stopped_cell(imp["stopped_by_alarm_seeds"], imp["x_dev_cm"]["n"]),
                 ]
             )
     return rows
@@ -167,6 +173,7 @@ SPACING_HEADER = [
     "y dev, cm",
     "max offset, cm",
     "nails read / missed",
+    "stopped with the alarm",
 ]
 DRIFT_HEADER = [
     "path",
@@ -175,6 +182,7 @@ DRIFT_HEADER = [
     "improved y, cm",
     "conventional x, cm",
     "conventional y, cm",
+    "improved: stopped with the alarm",
 ]
 
 
