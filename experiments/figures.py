@@ -264,11 +264,13 @@ def sweep_curves(
     x: Sequence[float],
     curves: Mapping[str, tuple[Sequence[float], Sequence[float], Sequence[float]]],
     reference: Mapping[str, float] | None = None,
+    notes: Sequence[str] | None = None,
 ) -> None:
     """Mean deviation against a swept parameter, with 95 % intervals as error bars.
 
     ``curves``: label → (mean, ci_low, ci_high) per x, cm; ``reference``: label → a level drawn
-    as a horizontal line (a mode that does not depend on the parameter).
+    as a horizontal line (a mode that does not depend on the parameter); ``notes``: a text per
+    x written at the top of the axes (e.g. how many runs stopped there).
     """
     fig, ax = _subplots((7.0, 4.2))
     styles = ["o-", "s-", "^--", "v--", "D-.", "x-."]
@@ -286,6 +288,18 @@ def sweep_curves(
     ax.set_ylim(bottom=0.0)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
+    for at, note in zip(x, notes or (), strict=False):
+        if note:
+            ax.annotate(
+                note,
+                (at, 1.0),
+                xycoords=("data", "axes fraction"),
+                xytext=(0, -12),
+                textcoords="offset points",
+                ha="center",
+                fontsize=7,
+                color="0.3",
+            )
     _save(fig, file)
 
 

@@ -196,6 +196,17 @@ def _curve(
     )
 
 
+def _stop_notes(points: Sequence[dict[str, Any]]) -> list[str]:
+    """Per point, how many improved runs stopped with the alarm raised (their figures are up
+    to the stop), for the figures."""
+    return [
+        f"{len(p['stopped_by_alarm_seeds'])}/{p['x_dev_cm']['n']} stopped"
+        if p["stopped_by_alarm_seeds"]
+        else ""
+        for p in points
+    ]
+
+
 def run(ctx: Context) -> Section:
     """Run both sweeps, write sweep.json, sweep.md and the curves."""
     grouped = run_variants(
@@ -227,6 +238,7 @@ def run(ctx: Context) -> Section:
             list(ctx.spacings_m),
             {f"improved, {axis}": _curve(improved, f"{axis}_dev_cm") for axis in ("x", "y")},
             {f"conventional, {axis}": conv[f"{axis}_dev_cm"]["mean"] for axis in ("x", "y")},
+            _stop_notes(improved),
         )
         figure_files.append(name)
         name = f"sweep_drift_{path}.png"
@@ -240,6 +252,7 @@ def run(ctx: Context) -> Section:
                 for mode in ("improved", "conventional")
                 for axis in ("x", "y")
             },
+            notes=_stop_notes(entry["drift"]["improved"]),
         )
         figure_files.append(name)
 
@@ -261,7 +274,9 @@ def run(ctx: Context) -> Section:
             "reads no nails: its row is the reference), and both modes against a constant gyro "
             "bias injected from the start on top of the configured gyro. With the extended "
             "profile every applied reading also fixes the heading, weighed by the chord from "
-            "the previous fix: a longer spacing or a missed nail makes that fix weaker. Mean "
+            "the previous fix: a longer spacing or a missed nail makes that fix weaker. Where "
+            "runs lost the line and stopped with the alarm raised, their figures are of the "
+            "run up to the stop (the last column, and the note in the figures). Mean "
             f"deviation from the plan in cm, {caption}.",
             "",
             markdown_table(SPACING_HEADER, _spacing_rows(summary)),
