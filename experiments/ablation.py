@@ -180,10 +180,16 @@ def run(ctx: Context) -> Section:
             ]
             groups[f"{path}, {label}"] = (means, half)
     fig = "ablation.png"
+    labels = []
+    for name in names:
+        stopped = {p: len(summary[p][name]["stopped_by_alarm_seeds"]) for p in ctx.paths}
+        note = ", ".join(f"{p} {k}" for p, k in stopped.items() if k)
+        labels.append(f"{name}\n(stopped: {note})" if note else name)
     figures.ablation_bars(
         ctx.out / fig,
-        f"ablation: mean deviation, 95 % CI over {seeds_note(ctx.seeds)}",
-        names,
+        f"ablation: mean deviation, 95 % CI over {seeds_note(ctx.seeds)} (a stopped run's "
+        "figures are up to its stop)",
+        labels,
         groups,
     )
 
