@@ -127,8 +127,9 @@ def test_dask_gives_the_same_bytes_as_the_process_pool_and_shows_progress(
     assert (out / "table3.json").read_bytes() == (reference / "table3.json").read_bytes()
     assert (out / "table3.md").read_bytes() == (reference / "table3.md").read_bytes()
     assert _counts(stdout) == (TABLE3_RUNS, 0)
-    # The progress bar went from 0 to 8 runs, as it does on the process pool.
-    assert "table3: 100%" in stderr and f"{TABLE3_RUNS}/{TABLE3_RUNS}" in stderr
+    # A bar per path went from 0 to its 4 runs, as it does on the process pool.
+    per_path = TABLE3_RUNS // 2
+    assert "table3: 100%" in stderr and f"{per_path}/{per_path}" in stderr
     assert "Traceback" not in stderr
 
 
