@@ -31,8 +31,14 @@ MODE_COLOURS = {
 
 
 def colour(name: str, index: int = 0) -> str:
-    """The colour of a system (mode, or mode and profile), else the cycle's ``index``-th."""
-    return MODE_COLOURS.get(name, f"C{(index + 2) % 10}")
+    """The colour of a system (mode, or mode and profile, with or without a note in
+    parentheses after it), else the cycle's ``index``-th."""
+    return MODE_COLOURS.get(_system(name), f"C{(index + 2) % 10}")
+
+
+def _system(label: str) -> str:
+    """A figure label without the note in parentheses after the system's name."""
+    return label.split(" (", 1)[0]
 
 
 def _subplots(figsize: tuple[float, float], *args: Any, **kwargs: Any) -> tuple[Figure, Any]:
@@ -227,10 +233,12 @@ def step_responses(
         tuple[str, float, Mapping[str, tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]]]
     ],
     unit: str,
+    until_s: float | None = None,
 ) -> None:
     """Step responses of the two speed controllers (the paper's Fig. 5), one panel per test.
 
-    ``panels``: (title, target, {controller: (t_s, y)}) with y in ``unit``.
+    ``panels``: (title, target, {controller: (t_s, y)}) with y in ``unit``; ``until_s`` ends
+    the time axis there (a fast response is lost in the whole log).
     """
     fig, axes = _subplots((6.5 * len(panels), 4.2), 1, len(panels), squeeze=False)
     colours = {"fuzzy PID": "tab:blue", "plain PID": "tab:red"}
@@ -244,6 +252,8 @@ def step_responses(
         ax.set_title(title)
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8, loc="lower right")
+        if until_s is not None:
+            ax.set_xlim(0.0, 1000.0 * until_s)
     _save(fig, file)
 
 
@@ -254,11 +264,13 @@ def sweep_curves(
     x: Sequence[float],
     curves: Mapping[str, tuple[Sequence[float], Sequence[float], Sequence[float]]],
     reference: Mapping[str, float] | None = None,
+    notes: Sequence[str] | None = None,
 ) -> None:
     """Mean deviation against a swept parameter, with 95 % intervals as error bars.
 
     ``curves``: label → (mean, ci_low, ci_high) per x, cm; ``reference``: label → a level drawn
-    as a horizontal line (a mode that does not depend on the parameter).
+    as a horizontal line (a mode that does not depend on the parameter); ``notes``: a text per
+    x written at the top of the axes (e.g. how many runs stopped there).
     """
     fig, ax = _subplots((7.0, 4.2))
     styles = ["o-", "s-", "^--", "v--", "D-.", "x-."]
@@ -276,6 +288,18 @@ def sweep_curves(
     ax.set_ylim(bottom=0.0)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
+    for at, note in zip(x, notes or (), strict=False):
+        if note:
+            ax.annotate(
+                note,
+                (at, 1.0),
+                xycoords=("data", "axes fraction"),
+                xytext=(0, -12),
+                textcoords="offset points",
+                ha="center",
+                fontsize=7,
+                color="0.3",
+            )
     _save(fig, file)
 
 
@@ -438,7 +462,7 @@ def share_bars(
 ) -> None:
     """Horizontal bars, one row per error source, one bar per group (e.g. removed from all,
     added alone), in cm."""
-    fig, ax = _subplots((8.0, 0.45 * len(sources) * max(len(groups), 1) + 1.6))
+    fig, ax = _subplots((8.0, 0.2 * len(sources) * max(len(groups), 1) + 1.6))
     n = len(groups)
     height = 0.8 / max(n, 1)
     positions = np.arange(len(sources), dtype=float)
@@ -617,8 +641,9 @@ def per_lap_max_offset(
             worst = np.asarray([row["max_cross_track_cm"]["max"] for row in rows], dtype=float)
             c = colour(label, index)
             ax.plot(laps, worst, "o-", ms=2.5, lw=1.1, color=c, label=label)
-            if label in limits:
-                ax.axhline(limits[label], color=c, lw=0.9, ls="--", label=f"limit, {label}")
+            system = _system(label)
+            if system in limits:
+                ax.axhline(limits[system], color=c, lw=0.9, ls="--", label=f"limit, {system}")
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_yscale("log")
         ax.set_xlabel("lap")

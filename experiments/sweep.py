@@ -28,6 +28,8 @@ from experiments.output import (
     markdown_table,
     run_variants,
     seeds_note,
+    stopped_cell,
+    stopped_seeds,
     text_table,
     write_json,
     write_text,
@@ -82,6 +84,7 @@ def _point(runs: Sequence[Any]) -> dict[str, Any]:
     point["nails_read"] = spread([r.figures["nails_read"] for r in runs]).as_dict()
     point["nails_missed"] = spread([r.figures["nails_missed"] for r in runs]).as_dict()
     point["completed"] = all(bool(r.figures["completed"]) for r in runs)
+    point["stopped_by_alarm_seeds"] = stopped_seeds(runs)
     return point
 
 
@@ -125,6 +128,7 @@ def _spacing_rows(summary: dict[str, Any]) -> list[list[str]]:
                     _fmt(point["y_dev_cm"]),
                     _fmt(point["max_cross_track_cm"]),
                     f"{point['nails_read']['mean']:.1f} / {point['nails_missed']['mean']:.1f}",
+                    stopped_cell(point["stopped_by_alarm_seeds"], point["x_dev_cm"]["n"]),
                 ]
             )
         conv = entry["spacing"]["conventional"]
@@ -135,6 +139,7 @@ def _spacing_rows(summary: dict[str, Any]) -> list[list[str]]:
                 _fmt(conv["x_dev_cm"]),
                 _fmt(conv["y_dev_cm"]),
                 _fmt(conv["max_cross_track_cm"]),
+                "–",
                 "–",
             ]
         )
@@ -155,6 +160,7 @@ def _drift_rows(summary: dict[str, Any]) -> list[list[str]]:
                     _fmt(imp["y_dev_cm"]),
                     _fmt(conv["x_dev_cm"]),
                     _fmt(conv["y_dev_cm"]),
+                    stopped_cell(imp["stopped_by_alarm_seeds"], imp["x_dev_cm"]["n"]),
                 ]
             )
     return rows
@@ -167,6 +173,7 @@ SPACING_HEADER = [
     "y dev, cm",
     "max offset, cm",
     "nails read / missed",
+    "stopped with the alarm",
 ]
 DRIFT_HEADER = [
     "path",
@@ -175,6 +182,7 @@ DRIFT_HEADER = [
     "improved y, cm",
     "conventional x, cm",
     "conventional y, cm",
+    "improved: stopped with the alarm",
 ]
 
 
@@ -186,6 +194,17 @@ def _curve(
         [p[key]["ci_low"] for p in points],
         [p[key]["ci_high"] for p in points],
     )
+
+
+def _stop_notes(points: Sequence[dict[str, Any]]) -> list[str]:
+    """Per point, how many improved runs stopped with the alarm raised (their figures are up
+    to the stop), for the figures."""
+    return [
+        f"{len(p['stopped_by_alarm_seeds'])}/{p['x_dev_cm']['n']} stopped"
+        if p["stopped_by_alarm_seeds"]
+        else ""
+        for p in points
+    ]
 
 
 def run(ctx: Context) -> Section:
@@ -219,6 +238,7 @@ def run(ctx: Context) -> Section:
             list(ctx.spacings_m),
             {f"improved, {axis}": _curve(improved, f"{axis}_dev_cm") for axis in ("x", "y")},
             {f"conventional, {axis}": conv[f"{axis}_dev_cm"]["mean"] for axis in ("x", "y")},
+            _stop_notes(improved),
         )
         figure_files.append(name)
         name = f"sweep_drift_{path}.png"
@@ -232,6 +252,7 @@ def run(ctx: Context) -> Section:
                 for mode in ("improved", "conventional")
                 for axis in ("x", "y")
             },
+            notes=_stop_notes(entry["drift"]["improved"]),
         )
         figure_files.append(name)
 
@@ -253,7 +274,9 @@ def run(ctx: Context) -> Section:
             "reads no nails: its row is the reference), and both modes against a constant gyro "
             "bias injected from the start on top of the configured gyro. With the extended "
             "profile every applied reading also fixes the heading, weighed by the chord from "
-            "the previous fix: a longer spacing or a missed nail makes that fix weaker. Mean "
+            "the previous fix: a longer spacing or a missed nail makes that fix weaker. Where "
+            "runs lost the line and stopped with the alarm raised, their figures are of the "
+            "run up to the stop (the last column, and the note in the figures). Mean "
             f"deviation from the plan in cm, {caption}.",
             "",
             markdown_table(SPACING_HEADER, _spacing_rows(summary)),
