@@ -1,5 +1,6 @@
 """What the lifespan owns, and how handlers reach it (FastAPI dependencies)."""
 
+import asyncio
 from dataclasses import dataclass
 from typing import Annotated, Any
 
@@ -29,7 +30,11 @@ class Runtime:
 
     async def command(self, name: str, request: BaseModel) -> Any:
         """Carry out the command ``name`` with an already validated request body."""
-        return await self.loop.submit(COMMANDS[name].build(request))
+        # The build reads a scenario's nail map and checks a whole configuration (a pure
+        # function of the request): for a large map, tens of milliseconds of Python kept off
+        # the event loop's thread, which every stream shares.
+        command = await asyncio.to_thread(COMMANDS[name].build, request)
+        return await self.loop.submit(command)
 
 
 async def get_runtime(request: Request) -> Runtime:

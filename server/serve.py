@@ -6,6 +6,7 @@ Linux hands the listener's buffer sizes to every connection it accepts.
 
 import asyncio
 import contextlib
+import gc
 import logging
 import re
 import signal
@@ -205,6 +206,12 @@ def serve(settings: ServerSettings) -> None:
     config = uvicorn_config(settings)
     redact_tokens_in_logs()
     sock = listening_socket(settings)
+    # What is imported by now (the app, the twin, numba, pydantic: some 120 000 objects) lives
+    # as long as the process. Frozen out of the collector's generations, it is no longer
+    # traversed by each full collection, which a new twin's objects set off and which stops
+    # every thread, the streams included: 150-200 ms on a 2-core machine, 24 ms after.
+    gc.collect()
+    gc.freeze()
     try:
         TwinServer(config).run(sockets=[sock])
     finally:

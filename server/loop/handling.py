@@ -20,6 +20,7 @@ once it is in, so the wait costs no simulated time.
 
 import asyncio
 from collections.abc import Awaitable, Callable
+from dataclasses import dataclass
 from typing import Any, TypeVar
 
 from pydantic_core import to_jsonable_python
@@ -53,12 +54,30 @@ from server.schemas import (
     SimStatus,
 )
 from server.settings import ServerSettings
-from twin import GyroDrift, ModeConfig, NailMapConfig, Twin, TwinConfig, check_nail_count
+from twin import (
+    GyroDrift,
+    Layout,
+    ModeConfig,
+    NailMapConfig,
+    Twin,
+    TwinConfig,
+    check_nail_count,
+)
 
 T = TypeVar("T")
 
 #: The fault kinds that can be injected (GET /api/faults).
 FAULT_KINDS = ["gyro-drift"]
+
+
+@dataclass(frozen=True, slots=True)
+class BuiltTwins:
+    """The twins of an install, by name, with the main twin's layout and its path record
+    (``path_rev`` and ``run`` still 0: the install numbers them)."""
+
+    twins: dict[str, Twin]
+    layout: Layout
+    path_info: PathInfo
 
 
 class CommandHandling:
@@ -87,11 +106,11 @@ class CommandHandling:
     _requester: "asyncio.Future[Any] | None"
 
     # Provided by the loop.
-    async def _build(self, config: TwinConfig, seed: int) -> dict[str, Twin]:
+    async def _build(self, config: TwinConfig, seed: int) -> BuiltTwins:
         raise NotImplementedError
 
     def _install(
-        self, twins: dict[str, Twin], config: TwinConfig, seed: int, path_changed: bool = False
+        self, built: BuiltTwins, config: TwinConfig, seed: int, path_changed: bool = False
     ) -> None:
         raise NotImplementedError
 
@@ -198,13 +217,13 @@ class CommandHandling:
     async def _load_scenario(self, command: LoadScenario) -> SimStatus:
         seed = self.seed if command.seed is None else command.seed
         try:
-            twins = await self._build(command.config, seed)
+            built = await self._build(command.config, seed)
         except Exception as exc:
             raise ApiError(
                 422, f"the twin cannot run this scenario: {type(exc).__name__}: {exc}"
             ) from None
         self._base_config = command.config
-        self._install(twins, command.config, seed, path_changed=True)
+        self._install(built, command.config, seed, path_changed=True)
         self.scenario = command.scenario
         self._event(
             "scenario",
@@ -229,12 +248,12 @@ class CommandHandling:
             raise ApiError(422, errors=[nail_count_error(str(exc))]) from None
         config = self.config.model_copy(update={"path": command.path, "nails": nails})
         try:
-            twins = await self._build(config, self.seed)
+            built = await self._build(config, self.seed)
         except Exception as exc:
             raise ApiError(
                 422, f"path: the twin cannot run this path: {type(exc).__name__}: {exc}"
             ) from None
-        self._install(twins, config, self.seed, path_changed=True)
+        self._install(built, config, self.seed, path_changed=True)
         info = self.path_info
         self._event(
             "path",
@@ -253,10 +272,10 @@ class CommandHandling:
     async def _reset(self, seed: int | None) -> SimStatus:
         new_seed = self.seed if seed is None else seed
         try:
-            twins = await self._build(self.config, new_seed)
+            built = await self._build(self.config, new_seed)
         except Exception as exc:
             raise ApiError(500, f"the twin cannot be reset: {type(exc).__name__}: {exc}") from None
-        self._install(twins, self.config, new_seed)
+        self._install(built, self.config, new_seed)
         self._event("sim", {"action": "reset", "seed": new_seed})
         self._publish_all()
         return self.status()

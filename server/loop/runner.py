@@ -33,7 +33,7 @@ from server.events import EventLog
 from server.hub import Hub
 from server.loop.clock import SimClock
 from server.loop.compare import COMPARE, DriftAt, paper_table3, reduction
-from server.loop.handling import FAULT_KINDS, CommandHandling
+from server.loop.handling import FAULT_KINDS, BuiltTwins, CommandHandling
 from server.loop.publisher import FrameState, Observer, Publisher, Tap, mode_info
 from server.schemas import (
     DEFAULT_SCENARIO,
@@ -176,7 +176,7 @@ class SimLoop(CommandHandling):
         """Build the twins and start ticking (``run=False``: only build them, for a caller
         that drives :meth:`tick` and :meth:`execute` itself)."""
         self._aio = asyncio.get_running_loop()
-        twins = await self._build(self.config, self.seed)
+        built = await self._build(self.config, self.seed)
         # The twin's compiled kernels compile on their first steps (seconds, once per install:
         # numba caches them). A throwaway twin takes them here, in a worker thread, so that the
         # loop's clock does not start with that time slipped.
@@ -187,7 +187,7 @@ class SimLoop(CommandHandling):
         except Exception:
             # A twin that fails at once fails again in the loop, which reports it (fault).
             log.debug("the warm-up twin failed", exc_info=True)
-        self._install(twins, self.config, self.seed)
+        self._install(built, self.config, self.seed)
         self._next_frame = self._clock()
         self._publish_all()
         if run:
@@ -328,13 +328,44 @@ class SimLoop(CommandHandling):
             configs[COMPARE] = config.model_copy(update={"mode": self._compare_mode})
         return configs
 
-    async def _build(self, config: TwinConfig, seed: int) -> dict[str, Twin]:
+    async def _build(self, config: TwinConfig, seed: int) -> BuiltTwins:
         # A new twin is not yet shared with anyone, so it may be built in a worker thread; the
-        # event loop goes on serving sockets meanwhile.
-        return {
-            name: await self._streaming_while(asyncio.to_thread(self._factory, twin_config, seed))
-            for name, twin_config in self._twin_configs(config).items()
-        }
+        # event loop goes on serving sockets meanwhile. The main twin's layout and path record
+        # are made there too: for a map of thousands of nails they are tens of milliseconds of
+        # Python that would otherwise hold up every stream.
+        twins: dict[str, Twin] = {}
+        survey: tuple[Layout, PathInfo] | None = None
+        for name, twin_config in self._twin_configs(config).items():
+            if name == self._main:
+                twin, survey = await self._streaming_while(
+                    asyncio.to_thread(self._build_surveyed, twin_config, seed)
+                )
+            else:
+                twin = await self._streaming_while(
+                    asyncio.to_thread(self._factory, twin_config, seed)
+                )
+            twins[name] = twin
+        assert survey is not None  # the main twin is always among the names
+        return BuiltTwins(twins=twins, layout=survey[0], path_info=survey[1])
+
+    def _build_surveyed(
+        self, config: TwinConfig, seed: int
+    ) -> tuple[Twin, tuple[Layout, PathInfo]]:
+        """The main twin with its layout and path record (path_rev and run set on install)."""
+        twin = self._factory(config, seed)
+        layout = twin.layout()
+        info = PathInfo(
+            preset=layout.preset,
+            closed=layout.closed,
+            length_m=layout.length_m,
+            waypoints=list(layout.waypoints),
+            vertex_s_m=list(layout.vertex_s_m),
+            nails=list(layout.nails),
+            nail_spacing_m=config.nails.spacing_m if config.nails.nails is None else None,
+            path_rev=0,
+            run=0,
+        )
+        return twin, (layout, info)
 
     def _new_slot(self, name: str, twin: Twin) -> TwinSlot:
         snapshot = twin.snapshot()
@@ -342,9 +373,10 @@ class SimLoop(CommandHandling):
         return TwinSlot(name=name, twin=twin, snapshot=snapshot, finished=snapshot.finished)
 
     def _install(
-        self, twins: dict[str, Twin], config: TwinConfig, seed: int, path_changed: bool = False
+        self, built: BuiltTwins, config: TwinConfig, seed: int, path_changed: bool = False
     ) -> None:
         self._refuse_if_abandoned()
+        twins = built.twins
         was_fault = self.fault
         self.config = config
         self.seed = seed
@@ -360,18 +392,9 @@ class SimLoop(CommandHandling):
             self._compare_info = self._compare_info.model_copy(
                 update={"seed": seed, "run": self.run, "t_s": 0.0, "caught_up_steps": 0}
             )
-        layout = twins[self._main].layout()
-        self._layout = layout
-        self._path_info = PathInfo(
-            preset=layout.preset,
-            closed=layout.closed,
-            length_m=layout.length_m,
-            waypoints=list(layout.waypoints),
-            vertex_s_m=list(layout.vertex_s_m),
-            nails=list(layout.nails),
-            nail_spacing_m=config.nails.spacing_m if config.nails.nails is None else None,
-            path_rev=self.path_rev,
-            run=self.run,
+        self._layout = built.layout
+        self._path_info = built.path_info.model_copy(
+            update={"path_rev": self.path_rev, "run": self.run}
         )
         self.fault = None
         # A scenario may step by another dt: the clock runs on the twins' own.

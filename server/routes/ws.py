@@ -157,7 +157,9 @@ async def answer(
         refusal.errors[0].reason = refusal.detail
         return error_frame(command_id, refusal)
     try:
-        command = commands.parse(envelope.name, envelope.args)
+        # Parsing reads a scenario's nail map and checks a whole configuration: for a large
+        # map, tens of milliseconds of Python kept off the event loop's thread (and the streams).
+        command = await asyncio.to_thread(commands.parse, envelope.name, envelope.args)
         result = await runtime.loop.submit(command)
     except ApiError as exc:
         return error_frame(command_id, exc)
