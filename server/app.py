@@ -156,7 +156,7 @@ def create_app(
         loop.add_tap(recordings.on_frame)
         await loop.start()
         await recordings.open()
-        scene = SceneBridge(settings, loop) if settings.scene else None
+        scene = SceneBridge(settings, loop, recordings) if settings.scene else None
         if scene is not None:
             try:
                 scene.start()

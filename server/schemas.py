@@ -759,6 +759,52 @@ class ViewsInfo(Response):
     )
 
 
+class ViewCursorRequest(Request):
+    """Show a recording in the 3-D scene at an instant of its timeline (the dashboard sends it
+    while it plays or seeks one)."""
+
+    recording: str = Field(
+        pattern=r"^[0-9A-Za-z][0-9A-Za-z_-]{0,63}$", description="The recording's id."
+    )
+    t_s: float = Field(
+        ge=0.0, le=1e9, description="The instant, s on the recording's timeline (time_s)."
+    )
+
+
+class ViewCursor(Response):
+    """What the 3-D scene shows of a recording (``GET``/``PUT /api/views/cursor``)."""
+
+    recording: str
+    t_s: float = Field(description="The instant asked for, s on the recording's timeline.")
+    start_t_s: float = Field(description="The recording's first instant, s.")
+    end_t_s: float = Field(description="Its last instant, s.")
+    shown_t_s: float | None = Field(
+        description="The instant of the main twin's recorded frame the scene shows (the last at "
+        "or before t_s); null while the recording is being read."
+    )
+    shown_true_xy: XY | None = Field(
+        description="The true position of the vehicle the scene shows then, m."
+    )
+
+
+class ScenarioValue(Response):
+    """A fitted configuration field and its value in the running configuration."""
+
+    name: str = Field(description="The field, dotted (gyro.turn_on_bias_sigma_dps).")
+    value: float | int | bool | str | None = Field(description="Its value in the run.")
+
+
+class ScenarioView(Response):
+    """Which scenario the run uses, with the values of the fitted fields (the dashboard's
+    scenario box)."""
+
+    scenario: ScenarioInfo
+    fitted: list[ScenarioValue] = Field(
+        description="The fit's parameters and their values in the running configuration "
+        "(empty without a fit)."
+    )
+
+
 # -------------------------------------------------------------------------------- recordings
 
 RecordingState = Literal["recording", "finished", "dropped", "incomplete"]

@@ -98,6 +98,7 @@ Control = (
 class _Widgets:
     """The control panel's handles."""
 
+    replay: viser.GuiMarkdownHandle
     status: viser.GuiMarkdownHandle
     mode: viser.GuiDropdownHandle[str]
     switches: Mapping[str, viser.GuiCheckboxHandle]
@@ -191,6 +192,8 @@ class Panel:
     def build(self, gui: viser.GuiApi) -> None:
         ro = self.read_only
         with gui.add_folder("Status"):
+            # Shown while the scene replays a recording instead of the live twin.
+            replay = gui.add_markdown("", visible=False)
             status = gui.add_markdown("waiting for the twin…")
         with gui.add_folder("Legend"):
             legend = gui.add_markdown(legend_markdown())
@@ -260,6 +263,7 @@ class Panel:
         with gui.add_folder("Metrics"):
             metrics = gui.add_markdown("no metrics yet")
         self._widgets = _Widgets(
+            replay=replay,
             status=status,
             mode=mode,
             switches=switches,
@@ -312,6 +316,16 @@ class Panel:
             widgets.status.content = status_markdown(frame, compare)
             widgets.metrics.content = metrics_markdown(frame, compare)
 
+    def show_replay(self, label: str | None) -> None:
+        """Say that the scene replays a recording (``label``), or that it is live (None)."""
+        widgets = self._require()
+        if label is None:
+            widgets.replay.visible = False
+            widgets.replay.content = ""
+            return
+        widgets.replay.content = label
+        widgets.replay.visible = True
+
     def _held(self, group: str, now: float) -> bool:
         return now < self._hold_until.get(group, -math.inf)
 
@@ -340,9 +354,14 @@ class Panel:
         plot = widgets.heading_plot if name == "heading" else widgets.cross_track_plot
         return tuple(plot.data)
 
-    def markdown(self, name: Literal["status", "metrics", "legend"]) -> str:
+    def markdown(self, name: Literal["status", "metrics", "legend", "replay"]) -> str:
         widgets = self._require()
-        handles = {"status": widgets.status, "metrics": widgets.metrics, "legend": widgets.legend}
+        handles = {
+            "status": widgets.status,
+            "metrics": widgets.metrics,
+            "legend": widgets.legend,
+            "replay": widgets.replay,
+        }
         return handles[name].content
 
     # ------------------------------------------------------------------------ GUI callbacks

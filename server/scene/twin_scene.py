@@ -46,6 +46,7 @@ import viser
 
 from server.scene.nodes import TRAIL_POINTS, FloatArray, Framing, SceneNodes, framing_camera
 from server.scene.panel import Control, OnCommand, Panel
+from server.scene.replay import ReplayStep
 from server.scene.text import AlarmLevel, alarm_level
 from server.scene_access import SceneGate
 from server.schemas import NailFrame, TelemetryFrame
@@ -163,6 +164,7 @@ class TwinScene:
         self._next_slow = -math.inf
         self._pending: TelemetryFrame | None = None
         self._renders = 0
+        self._replaying = False
 
     # -----------------------------------------------------------------------------------------
     # Life cycle.
@@ -216,6 +218,7 @@ class TwinScene:
         self._panel.forget()
         self._last_t_s = self._pending = self._compare = None
         self._compare_seen = self._next_render = self._next_slow = -math.inf
+        self._replaying = False
 
     @property
     def started(self) -> bool:
@@ -280,8 +283,9 @@ class TwinScene:
         """The data last sent to a chart (time first)."""
         return self._panel.chart_data(name)
 
-    def markdown(self, name: Literal["status", "metrics", "legend"]) -> str:
-        """The markdown last sent to the status, the metrics or the legend panel."""
+    def markdown(self, name: Literal["status", "metrics", "legend", "replay"]) -> str:
+        """The markdown last sent to the status, the metrics, the legend or the replay pane
+        (empty while live)."""
         return self._panel.markdown(name)
 
     @property
@@ -440,6 +444,64 @@ class TwinScene:
     def _push_slow(self, frame: TelemetryFrame | None) -> None:
         self._nodes.push_trails()
         self._panel.push_slow(frame, self._live_compare)
+
+    # -----------------------------------------------------------------------------------------
+    # Replaying a recording.
+
+    @property
+    def replaying(self) -> bool:
+        """Whether the scene shows a recording (:meth:`show_replay`) rather than the live twin."""
+        return self._replaying
+
+    def show_replay(self, step: ReplayStep, label: str) -> None:
+        """Show an instant of a recording (:class:`server.scene.replay.ReplayCursor`'s step):
+        its layout if it changed, its vehicles and trails up to then, its line state and
+        alarms, and ``label`` at the top of the panel. Live frames must not be given meanwhile;
+        :meth:`end_replay` goes back to them."""
+        server = self._require()
+        frame = step.frame
+        with server.atomic():
+            if step.layout is not None:
+                self._nodes.set_layout(step.layout)
+                self._set_initial_camera(server, framing_camera(step.layout.waypoints))
+            if not self._nodes.has_layout:
+                return
+            if step.restart_trails:
+                self._nodes.clear_trails()
+            for recorded in step.trail:
+                self._nodes.add_to_trails(recorded)
+            if step.compare_restart:
+                self._nodes.compare.clear_trails()
+            for recorded in step.compare_trail:
+                self._nodes.compare.add_to_trails(recorded)
+            self._nodes.place(frame)
+            self._nodes.main.show_alarm(alarm_level(frame))
+            self._nodes.show_compare(step.compare is not None)
+            if step.compare is not None:
+                self._nodes.compare.place(step.compare)
+                self._nodes.compare.show_alarm(alarm_level(step.compare))
+            if self._panel.camera_follows:
+                self._follow(server, frame)
+            self._nodes.expire(self._clock())
+            self._nodes.push_trails()
+            self._panel.show_replay(label)
+            self._panel.push_slow(frame, step.compare)
+        self._replaying = True
+        self._pending = None
+
+    def end_replay(self) -> None:
+        """Leave a replay: the label goes, the trails start afresh, and the next frames given
+        (after :meth:`set_path` with the live layout) are the live twin's again."""
+        server = self._require()
+        with server.atomic():
+            self._panel.show_replay(None)
+            self._nodes.clear_trails()
+            self._nodes.compare.clear_trails()
+            self._nodes.show_compare(False)
+            self._nodes.push_trails()
+        self._replaying = False
+        self._last_t_s = self._pending = self._compare = None
+        self._compare_seen = -math.inf
 
     # -----------------------------------------------------------------------------------------
     # Nail events.
