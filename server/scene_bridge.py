@@ -210,9 +210,9 @@ class SceneBridge:
             return
         step = replay.step(cursor.t_s)
         label = (
-            f"**⏵ REPLAY** t = {cursor.t_s - cursor.start_t_s:.2f} s of recording "
-            f"`{cursor.recording}` ({cursor.end_t_s - cursor.start_t_s:.1f} s); not the live "
-            "twin"
+            f"**REPLAY** t = {cursor.t_s - cursor.start_t_s:.2f} s of recording "
+            f"`{cursor.recording}` ({cursor.end_t_s - cursor.start_t_s:.1f} s long; the run's "
+            f"t = {step.frame.t_s:.2f} s), not the live twin"
         )
         self.scene.show_replay(step, label)
         pose = step.frame.true_pose

@@ -31,6 +31,11 @@ const TABLE_PERIOD_MS = 100; // tables and the seek bar: at most ten times a sec
 const PAGE_FRAMES = 5000; // the frames endpoint's largest page
 const RESTART_SLACK_S = 3; // a boot time that moved more than this is another process
 const STORAGE_KEY = "agv-twin-dashboard";
+const CURSOR_PERIOD_MS = 200; // the scene's replay cursor: at most five writes a second
+// Where a scenario came from (ScenarioInfo.origin), in words.
+const ORIGIN_TEXT = {
+  defaults: "the built-in defaults", file: "from the --config file", api: "loaded with PUT /api/scenario",
+};
 
 const $ = (id) => document.getElementById(id);
 const state = {
@@ -39,7 +44,8 @@ const state = {
   compare: undefined, // null: none runs; undefined: not known (no /api/compare)
   drift: null, recordings: [], recording: null, playback: null, status: null, fault: null,
   alarms: [], // the navigation's alarms at the instant shown: [{twin, what}]
-  features: { compare: false, recordings: false },
+  features: { compare: false, recordings: false, cursor: false, scenarioView: false },
+  scenarioKey: null, // what the scenario box shows (name, origin, fit)
 };
 
 // ------------------------------------------------------------------------------- errors
@@ -417,9 +423,58 @@ function drawViews(now) {
     }
     lastTables = now;
   }
-  if (state.playback) loadAround(t);
+  if (state.playback) {
+    loadAround(t);
+    syncSceneCursor(state.playback, t, now);
+  }
 }
 requestAnimationFrame(frameLoop);
+
+// ------------------------------------------------------------------------ scene cursor
+// While a recording plays, the 3-D scene shows it at the cursor (PUT /api/views/cursor, at most
+// every CURSOR_PERIOD_MS and only when the instant moved); back to live, it is released
+// (DELETE), and so it is when the page goes away.
+
+const sceneCursor = {
+  sent: null, at: -Infinity, busy: false, held: false, refused: null, pending: Promise.resolve(),
+};
+
+function syncSceneCursor(pb, t, now) {
+  if (!state.features.cursor || !Number.isFinite(t) || sceneCursor.busy) return;
+  if (now - sceneCursor.at < CURSOR_PERIOD_MS || sceneCursor.refused === pb.id) return;
+  const key = `${pb.id}|${t}`;
+  if (sceneCursor.sent === key) return;
+  sceneCursor.busy = true;
+  sceneCursor.held = true;
+  sceneCursor.at = now;
+  sceneCursor.sent = key;
+  sceneCursor.pending = api("PUT", "/api/views/cursor", { recording: pb.id, t_s: t })
+    .catch((err) => {
+      if (err.status === 429) { sceneCursor.sent = null; return; } // the next one goes through
+      if (err.status === 404 || err.status === 409) sceneCursor.refused = pb.id;
+      showError(`the 3D scene cannot replay this recording: ${err.message}`);
+    })
+    .finally(() => { sceneCursor.busy = false; });
+}
+
+function releaseSceneCursor() {
+  sceneCursor.sent = null;
+  sceneCursor.refused = null;
+  if (!state.features.cursor || !sceneCursor.held) return;
+  sceneCursor.held = false;
+  // After the cursor in flight, if any: a late PUT must not put the scene back in replay.
+  sceneCursor.pending = sceneCursor.pending
+    .then(() => api("DELETE", "/api/views/cursor"))
+    .catch((err) => showError(err.message));
+}
+
+window.addEventListener("pagehide", () => {
+  if (!sceneCursor.held) return;
+  const headers = {};
+  const token = state.token || storedToken();
+  if (token) headers.Authorization = `Bearer ${token}`;
+  fetch("/api/views/cursor", { method: "DELETE", headers, keepalive: true }).catch(() => {});
+});
 
 // The span the views show at cursor t: the last `span` seconds up to t, or, while there is
 // less than that since the first sample (the recording's start), the first `span` seconds.
@@ -686,6 +741,58 @@ function renderSimStatus(s) {
   flushStatus();
   setText($("sim-lag"), fmt(s.lag_s, 3));
   renderFault(s.fault);
+  if (s.scenario) renderScenario(s.scenario);
+}
+
+// The scenario box: the scenario's name and where it came from and, for a calibrated one,
+// the fit (its id, what it was fitted to, each fitted field with its value in this run).
+function renderScenario(sc) {
+  const fit = sc.fit;
+  const key = JSON.stringify([sc.name, sc.origin, fit ? [fit.id, fit.source, fit.parameters] : null]);
+  if (state.scenarioKey === key) return;
+  state.scenarioKey = key;
+  setText($("scenario-name"), sc.name);
+  setText($("scenario-head"), fit ? `${sc.name} (fit ${fit.id})` : sc.name);
+  $("scenario-head").title = `${sc.name}: ${ORIGIN_TEXT[sc.origin] || sc.origin}`;
+  setText($("scenario-origin"), ORIGIN_TEXT[sc.origin] || sc.origin);
+  $("scenario-box").dataset.origin = sc.origin;
+  setHidden($("scenario-fit"), !fit);
+  const body = document.querySelector("#scenario-fitted tbody");
+  setText(body, "");
+  if (!fit) return;
+  const count = fit.parameters.length;
+  setText($("scenario-fit-summary"), `calibrated: fit ${fit.id}, ${count} field${count === 1 ? "" : "s"} fitted`);
+  setText($("scenario-fit-about"), `fitted to ${fit.source} by agv-twin calibrate`);
+  setText($("scenario-fit-sigma"), `The fit's uncertainties (σ, 95 % intervals) and residuals are in its calibration.json and report.md (fit ${fit.id}); the scenario file carries the fitted values.`);
+  for (const name of fit.parameters) {
+    const row = body.insertRow();
+    row.dataset.field = name;
+    row.insertCell().textContent = name;
+    row.insertCell().textContent = "…";
+  }
+  refreshFitted().catch((err) => showError(err.message));
+}
+
+// The values the fitted fields have in the running configuration (GET /api/views/scenario).
+async function refreshFitted() {
+  if (!state.features.scenarioView) return;
+  renderFitted(await api("GET", "/api/views/scenario"));
+}
+
+function renderFitted(view) {
+  for (const item of view.fitted) {
+    const row = document.querySelector(`#scenario-fitted tr[data-field="${CSS.escape(item.name)}"]`);
+    if (row) setText(row.cells[1], valueText(item.value));
+  }
+}
+
+function valueText(value) {
+  if (typeof value === "number") return Number.isInteger(value) ? String(value) : String(Number(value.toPrecision(6)));
+  return value === null || value === undefined ? "–" : String(value);
+}
+
+async function refreshScenario() {
+  try { renderSimStatus(await api("GET", "/api/sim")); } catch (err) { showError(err.message); }
 }
 
 // The badges, the title and the favicon: the loop's state, or that it is not reachable.
@@ -792,6 +899,7 @@ function onEvent(frame) {
   if (frame.kind === "path") refreshPath();
   if (frame.kind === "compare") refreshCompare();
   if (frame.kind === "recording") refreshRecordings();
+  if (frame.kind === "scenario") refreshScenario();
   const mark = markOf(frame);
   if (mark) live.addMark(mark);
 }
@@ -855,7 +963,12 @@ async function refreshCompare() {
 // What this service offers beyond the basics (a compare twin, recordings): its OpenAPI paths.
 async function refreshFeatures() {
   const paths = (await api("GET", "/openapi.json")).paths || {};
-  state.features = { compare: "/api/compare" in paths, recordings: "/api/recordings" in paths };
+  state.features = {
+    compare: "/api/compare" in paths,
+    recordings: "/api/recordings" in paths,
+    cursor: "/api/views/cursor" in paths,
+    scenarioView: "/api/views/scenario" in paths,
+  };
 }
 
 // Which process answers: its start, from its uptime. Another start means a restart.
@@ -883,6 +996,7 @@ async function refreshAll() {
       presets.forEach((p) => { const o = document.createElement("option"); o.value = p.name; o.textContent = p.name; select.appendChild(o); });
     }
     renderMode(mode);
+    state.scenarioKey = null; // drawn afresh now that the features are known (the fitted values)
     renderSimStatus(sim);
     renderDrift(faults.gyro_drift);
     if (state.run !== null && sim.run !== state.run) newRun();
@@ -1110,6 +1224,7 @@ async function openRecording(rec) {
   const start = rec.start_t_s, end = rec.end_t_s;
   if (!Number.isFinite(start) || !Number.isFinite(end)) throw new ApiError(`recording ${rec.id} has no span yet`);
   state.playback = { id: rec.id, start, end, store: new Store(), from: start, to: start, loading: null, lastRun: null };
+  sceneCursor.refused = null;
   const span = Number($("tl-span").value);
   cursor.seek(start);
   cursor.play();
@@ -1120,6 +1235,7 @@ async function openRecording(rec) {
 
 function closeRecording() {
   state.playback = null;
+  releaseSceneCursor();
   cursor.follow();
   renderTimelineState();
   renderHealth();
