@@ -760,8 +760,7 @@ function renderScenario(sc) {
   const body = document.querySelector("#scenario-fitted tbody");
   setText(body, "");
   if (!fit) return;
-  const count = fit.parameters.length;
-  setText($("scenario-fit-summary"), `calibrated: fit ${fit.id}, ${count} field${count === 1 ? "" : "s"} fitted`);
+
   setText($("scenario-fit-about"), `fitted to ${fit.source} by agv-twin calibrate`);
   setText($("scenario-fit-sigma"), `The fit's uncertainties (σ, 95 % intervals) and residuals are in its calibration.json and report.md (fit ${fit.id}); the scenario file carries the fitted values.`);
   for (const name of fit.parameters) {
@@ -770,6 +769,8 @@ function renderScenario(sc) {
     row.insertCell().textContent = name;
     row.insertCell().textContent = "…";
   }
+  const count = body.rows.length;
+  setText($("scenario-fit-summary"), `calibrated: fit ${fit.id}, ${count} field${count === 1 ? "" : "s"} fitted`);
   refreshFitted().catch((err) => showError(err.message));
 }
 

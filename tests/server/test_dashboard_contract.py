@@ -18,7 +18,7 @@ from typing import Any
 
 import pytest
 
-from server.schemas import ws_json_schema
+from server.schemas import ScenarioView, ws_json_schema
 
 STATIC = Path(__file__).resolve().parents[2] / "static"
 
@@ -231,3 +231,40 @@ def test_a_field_renamed_in_the_dashboard_is_caught(old: str, new: str, reported
     source = (STATIC / "app.js").read_text(encoding="utf-8")
     assert old in source
     assert reported in missing(frame_reads(source.replace(old, new)))
+
+
+def test_the_scenario_the_dashboard_shows_is_read_from_the_schemas_fields() -> None:
+    """The scenario box: the sim status's ``scenario`` (in the hello frame and ``GET
+    /api/sim``), and the fitted values of ``GET /api/views/scenario``."""
+    reads = dashboard_reads()
+    for path in (
+        ("status", "scenario", "name"),
+        ("status", "scenario", "origin"),
+        ("status", "scenario", "fit", "id"),
+        ("status", "scenario", "fit", "source"),
+        ("status", "scenario", "fit", "parameters"),
+    ):
+        assert ("hello", path) in reads, path
+    assert missing(reads) == []
+
+    source = "\n".join(p.read_text(encoding="utf-8") for p in sorted(STATIC.glob("*.js")))
+    funcs = functions(source)
+    view = funcs["renderFitted"]
+    fitted = accesses(view.body, view.param, (), funcs, name_lists(source), set())
+    # The items of ``view.fitted`` are read through the loop's variable.
+    items = re.findall(rf"for \(const ({IDENT}) of {re.escape(view.param)}\.fitted\)", view.body)
+    assert items, "renderFitted no longer loops over view.fitted"
+    for item in items:
+        fitted |= {("fitted", *p) for p in accesses(view.body, item, (), funcs, {}, set())}
+    assert ("fitted",) in fitted and ("fitted", "name") in fitted and ("fitted", "value") in fitted
+    schema = ScenarioView.model_json_schema(mode="serialization")
+    for path in fitted:
+        node = resolve(schema, schema)
+        for i, part in enumerate(path):
+            node = resolve(schema, node)
+            if node.get("type") == "array":
+                node = resolve(schema, node["items"])
+            assert part in node.get("properties", {}), (
+                f"ScenarioView has no {'.'.join(path[: i + 1])}"
+            )
+            node = node["properties"][part]

@@ -160,7 +160,7 @@ def test_the_cursor_is_a_write_like_the_others(tmp_path: Path) -> None:
         )
         assert foreign.status_code == 403
         host = client.put("/api/views/cursor", json=body, headers={**auth, "Host": "evil.example"})
-        assert host.status_code in (400, 403)
+        assert host.status_code == 400
         text = client.put(
             "/api/views/cursor",
             content=b'{"recording": "nope", "t_s": 0}',
