@@ -172,3 +172,33 @@ def test_the_cursor_is_a_write_like_the_others(tmp_path: Path) -> None:
         ]
         assert 429 in answers
         assert client.get("/api/views/cursor").json() is None  # reading stays open
+
+
+def test_each_run_of_a_recording_is_drawn_on_its_own_path(with_scene: TestClient) -> None:
+    """A recording across a path change: at an instant of each run the scene draws that run's
+    path (rebuilt from the recording's metadata), whatever the live twin drives meanwhile."""
+    client = with_scene
+    scene = scene_of(client)
+    started = client.post("/api/recordings").json()
+    t0 = client.get("/api/sim").json()["t_s"]
+    wait_for(lambda: client.get("/api/sim").json()["t_s"] > t0 + 1.0, what="the first run")
+    trapezoid = np.asarray(scene.node("/path").points).copy()
+    assert client.put("/api/path", json={"preset": "curve"}).status_code == 200
+    wait_for(lambda: client.get("/api/sim").json()["t_s"] > 1.0, what="the second run")
+    rec = client.post(f"/api/recordings/{started['id']}/stop").json()
+    curve = np.asarray(scene.node("/path").points).copy()
+    assert trapezoid.shape != curve.shape or not np.allclose(trapezoid, curve)
+    assert client.put("/api/path", json={"preset": "trapezoid"}).status_code == 200
+
+    def shows(t_s: float, path: Any) -> bool:
+        put = client.put("/api/views/cursor", json={"recording": rec["id"], "t_s": t_s})
+        assert put.status_code == 200, put.text
+        drawn = np.asarray(scene.node("/path").points)
+        shown = client.get("/api/views/cursor").json()["shown_t_s"] is not None
+        return shown and drawn.shape == path.shape and bool(np.allclose(drawn, path))
+
+    wait_for(lambda: shows(rec["end_t_s"], curve), what="the curve at the end")
+    assert shows(rec["start_t_s"] + 0.2, trapezoid)
+    assert shows(rec["end_t_s"], curve)
+    client.delete("/api/views/cursor")
+    wait_for(lambda: np.allclose(np.asarray(scene.node("/path").points), trapezoid), what="live")
