@@ -151,7 +151,7 @@ class SceneBridge:
         service does not keep, 409 for one still being written or without a span yet, 422 for
         an instant outside it."""
         if self._recordings is None:
-            raise ApiError(503, "recordings are not available")
+            raise ApiError(409, "this service keeps no recordings")
         entry = self._recordings.get(recording_id)
         if entry.state == "dropped":
             raise ApiError(404, f"no recording {recording_id!r}: it was deleted for the quota")

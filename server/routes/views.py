@@ -40,7 +40,8 @@ async def get_views(runtime: RuntimeDep) -> ViewsInfo:
 def _scene(runtime: Any) -> SceneBridge:
     scene: SceneBridge | None = runtime.scene
     if scene is None:
-        raise ApiError(503, "this service runs without its 3-D scene")
+        # A state of the service, not a failure: it was started with --no-scene.
+        raise ApiError(409, "this service runs without its 3-D scene (--no-scene)")
     return scene
 
 
@@ -56,14 +57,17 @@ async def put_view_cursor(body: ViewCursorRequest, runtime: RuntimeDep) -> ViewC
     """Show a finished recording in the 3-D scene at ``t_s`` (its vehicles, its trails up to
     then, its line state, and a "replay" label). The first cursor on a recording reads it in a
     worker thread (``shown_t_s`` is null until then); later ones are drawn at once. 404 for an
-    unknown recording, 409 for one still being written, 422 for an instant outside it."""
+    unknown recording, 409 for one still being written (or a service without its scene), 422
+    for an instant outside it."""
     return await _scene(runtime).set_cursor(body.recording, body.t_s)
 
 
 @router.delete("/views/cursor", response_model=None, responses=COMMAND_ERRORS)
 async def delete_view_cursor(runtime: RuntimeDep) -> None:
-    """Show the live twin in the 3-D scene again (nothing to do when it does)."""
-    _scene(runtime).clear_cursor()
+    """Show the live twin in the 3-D scene again (nothing to do when it does, or when the
+    service runs without its scene)."""
+    if runtime.scene is not None:
+        runtime.scene.clear_cursor()
 
 
 def _value_at(config: Any, dotted: str) -> Any:

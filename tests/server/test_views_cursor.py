@@ -140,9 +140,11 @@ def test_the_cursor_is_validated(with_scene: TestClient) -> None:
     assert client.delete("/api/views/cursor").status_code == 200
 
 
-def test_without_a_scene_the_cursor_is_unavailable(client: TestClient) -> None:
+def test_without_a_scene_the_cursor_is_refused(client: TestClient) -> None:
     assert client.get("/api/views/cursor").json() is None
-    assert client.delete("/api/views/cursor").status_code == 503
+    refused = client.put("/api/views/cursor", json={"recording": "nope", "t_s": 0.0})
+    assert refused.status_code == 409 and "--no-scene" in refused.json()["detail"]
+    assert client.delete("/api/views/cursor").status_code == 200  # live already
 
 
 def test_the_cursor_is_a_write_like_the_others(tmp_path: Path) -> None:
