@@ -25,6 +25,7 @@ to them.
 import asyncio
 import logging
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from server.commands import parse
@@ -175,14 +176,14 @@ class SceneBridge:
         assert info is not None
         return info
 
-    def _start_loading(self, recording_id: str, path: Any) -> None:
+    def _start_loading(self, recording_id: str, path: Path) -> None:
         if self._loading is not None:
             self._loading.cancel()
         self._replay = None
         self._loading_id = recording_id
         self._loading = asyncio.ensure_future(self._load(recording_id, path))
 
-    async def _load(self, recording_id: str, path: Any) -> None:
+    async def _load(self, recording_id: str, path: Path) -> None:
         try:
             views: RecordedViews = await asyncio.to_thread(
                 load_recording, recording_id, path, self._main
