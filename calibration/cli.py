@@ -364,6 +364,11 @@ def main(argv: list[str] | None = None) -> int:
             "id": meta["id"],
             "source": args.target.name,
             "parameters": [p.name for p in result.parameters if p.identified],
+            "sigma": {
+                p.name: p.sigma
+                for p in result.parameters
+                if p.identified and p.sigma is not None and math.isfinite(p.sigma)
+            },
         }
         header = [
             f"Calibration {meta['id']}: {meta['name']}",

@@ -168,6 +168,14 @@ class FitInfo(BaseModel):
     parameters: list[str] = Field(
         default_factory=list, max_length=100, description="The fields it fitted, dotted."
     )
+    sigma: dict[str, float] = Field(
+        default_factory=dict,
+        max_length=100,
+        description=(
+            "The 1σ uncertainty of each fitted field, in its own unit, from the objective's "
+            "curvature (calibration.json has the intervals and correlations)."
+        ),
+    )
 
 
 class ScenarioMeta(Request):
@@ -792,6 +800,9 @@ class ScenarioValue(Response):
 
     name: str = Field(description="The field, dotted (gyro.turn_on_bias_sigma_dps).")
     value: float | int | bool | str | None = Field(description="Its value in the run.")
+    sigma: float | None = Field(
+        None, description="The fit's 1σ uncertainty of it, when the fit gave one."
+    )
 
 
 class ScenarioView(Response):

@@ -748,7 +748,7 @@ function renderSimStatus(s) {
 // the fit (its id, what it was fitted to, each fitted field with its value in this run).
 function renderScenario(sc) {
   const fit = sc.fit;
-  const key = JSON.stringify([sc.name, sc.origin, fit ? [fit.id, fit.source, fit.parameters] : null]);
+  const key = JSON.stringify([sc.name, sc.origin, fit ? [fit.id, fit.source, fit.parameters, fit.sigma] : null]);
   if (state.scenarioKey === key) return;
   state.scenarioKey = key;
   setText($("scenario-name"), sc.name);
@@ -762,7 +762,7 @@ function renderScenario(sc) {
   if (!fit) return;
 
   setText($("scenario-fit-about"), `fitted to ${fit.source} by agv-twin calibrate`);
-  setText($("scenario-fit-sigma"), `The fit's uncertainties (σ, 95 % intervals) and residuals are in its calibration.json and report.md (fit ${fit.id}); the scenario file carries the fitted values.`);
+  setText($("scenario-fit-sigma"), `± is the fit's 1σ uncertainty; the intervals, correlations and residuals are in its calibration.json and report.md (fit ${fit.id}).`);
   for (const name of fit.parameters) {
     const row = body.insertRow();
     row.dataset.field = name;
@@ -783,7 +783,7 @@ async function refreshFitted() {
 function renderFitted(view) {
   for (const item of view.fitted) {
     const row = document.querySelector(`#scenario-fitted tr[data-field="${CSS.escape(item.name)}"]`);
-    if (row) setText(row.cells[1], valueText(item.value));
+    if (row) setText(row.cells[1], item.sigma == null ? valueText(item.value) : `${valueText(item.value)} ± ${valueText(item.sigma)}`);
   }
 }
 

@@ -87,7 +87,10 @@ async def get_scenario_view(runtime: RuntimeDep) -> ScenarioView:
     scenario = loop.scenario
     fit = scenario.fit
     fitted = (
-        [ScenarioValue(name=name, value=_value_at(loop.config, name)) for name in fit.parameters]
+        [
+            ScenarioValue(name=name, value=_value_at(loop.config, name), sigma=fit.sigma.get(name))
+            for name in fit.parameters
+        ]
         if fit is not None
         else []
     )

@@ -26,6 +26,8 @@ CALIBRATED: dict[str, Any] = {
             "id": "b5b69fd12c64",
             "source": "table3_conventional.csv",
             "parameters": ["gyro.turn_on_bias_sigma_dps", "nails.placement_sigma_m"],
+            # The second field's curvature gave no uncertainty: it is shown without one.
+            "sigma": {"gyro.turn_on_bias_sigma_dps": 0.128},
         },
     },
     "gyro": {"turn_on_bias_sigma_dps": 0.349912},
@@ -67,7 +69,7 @@ def test_the_dashboard_names_the_scenario_and_its_fit(defaults_after: Service, p
             .every((cell) => cell.textContent !== "…")"""
     )
     assert fitted_cells(page) == {
-        "gyro.turn_on_bias_sigma_dps": "0.349912",
+        "gyro.turn_on_bias_sigma_dps": "0.349912 ± 0.128",
         "nails.placement_sigma_m": "0.00123",
     }
     assert "table3_conventional.csv" in page.inner_text("#scenario-fit-about")
@@ -78,7 +80,7 @@ def test_the_dashboard_names_the_scenario_and_its_fit(defaults_after: Service, p
     page.reload()
     page.wait_for_function(f"document.getElementById('scenario-name').textContent === {NAME!r}")
     page.wait_for_function(
-        "document.querySelector('#scenario-fitted td:last-child')?.textContent === '0.349912'"
+        "document.querySelector('#scenario-fitted td:last-child')?.textContent === '0.349912 ± 0.128'"
     )
     assert page.evaluate("document.documentElement.scrollWidth") <= 390
     page.click("#scenario-fit-summary")

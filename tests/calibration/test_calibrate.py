@@ -169,6 +169,13 @@ def test_the_written_scenario_is_loaded_as_it_is_by_the_service(log_fit: Fit) ->
         assert status["scenario"]["origin"] == "api"
         assert status["scenario"]["fit"]["id"] == fit_id
         assert status["scenario"]["fit"]["source"] == "log.csv"
+        # Each fitted field with its value in the run and the fit's σ, as calibration.json has it.
+        view = client.get("/api/views/scenario").json()
+        for item in view["fitted"]:
+            entry = log_fit.parameter(item["name"])
+            assert item["value"] == pytest.approx(entry["value"], rel=1e-12)
+            assert item["sigma"] == entry["sigma"] and item["sigma"] > 0.0
+        assert {item["name"] for item in view["fitted"]} == set(HIDDEN_LOG)
         assert client.get("/api/path").json()["waypoints"] == [[0, 0], [3, 0]]
         with client.websocket_connect("ws://127.0.0.1/ws/telemetry") as ws:
             hello = ws.receive_json()
