@@ -10,18 +10,14 @@ over a process pool and put back in order without changing a number.
 Figures, sampled at the guidance rate (the twin's metrics rate):
 
 - the paper's Table 3 metric: mean |x_true − x_ref| and |y_true − y_ref| against the nearest
-  point of the planned path, and the largest offset from it, twice. ``mean_abs_x_dev_m``,
+  point of the planned path, and the largest offset from it. ``mean_abs_x_dev_m``,
   ``mean_abs_y_dev_m`` and ``max_cross_track_m`` are the twin's own metrics
-  (:class:`twin.metrics.PathTracking`), which search the nearest point in a window around the
-  last one, so that a vehicle stays on the leg it drives where legs come close.
-  ``plan_mean_abs_x_dev_m``, ``plan_mean_abs_y_dev_m`` and ``plan_max_offset_m`` search it the
-  same way, with one difference: where the point found lies further than
-  :data:`RESEAT_SLACK_M` beyond the nearest point of the whole path, the search is re-seated
-  there (``tracking_reseated`` counts the samples); where it holds, they are the twin's figures
-  to the last bit. The twin's window loses its leg when the truth passes a corner or closes a
-  lap some decimetres off the plan, as the conventional mode does: its search stays on the leg
-  it came in on and reads the next leg's driving as an offset of decimetres to metres. The
-  experiments' tables are of the ``plan_`` figures;
+  (:class:`twin.metrics.PathTracking`); ``plan_mean_abs_x_dev_m``, ``plan_mean_abs_y_dev_m`` and
+  ``plan_max_offset_m`` are the same figures taken here, on the same samples, with the same
+  reference point (:class:`twin.metrics.PathReference`: a window around the progress,
+  re-seated on the nearest point of the whole path where that is nearer; ``tracking_reseated``
+  counts the re-seated samples), so the two are identical to the last bit. The experiments'
+  tables are of the ``plan_`` figures, which the laps and the instrument are cut from;
 - the navigation error |estimate − truth| (what the navigation system gets wrong, as opposed to
   where the vehicle ends up relative to the plan);
 - heading errors against the truth, each wrapped to (−π, π]: the heading in use, the inertial
@@ -66,9 +62,8 @@ import numpy.typing as npt
 
 from twin import Path as PlannedPath
 from twin import Snapshot, Twin, TwinConfig
-from twin.metrics import TRUTH_SEARCH_WINDOW_M
+from twin.metrics import PathReference
 from twin.noise import NormalStream, spawn_generators
-from twin.paths import NearestPoint
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -77,11 +72,6 @@ FloatArray = npt.NDArray[np.float64]
 TIME_LIMIT_FACTOR = 6.0
 TIME_LIMIT_MARGIN_S = 120.0
 
-#: The nearest point found in the window is re-seated on the nearest of the whole path when that
-#: is nearer by more than this, m; and the whole path is searched only when the point found in
-#: the window is further than :data:`RESEAT_CHECK_M` (a vehicle on its line needs no check).
-RESEAT_SLACK_M = 0.001
-RESEAT_CHECK_M = 0.01
 #: Nail spacings of driving at cruise speed after which a vehicle beyond the bar's capture range
 #: with its line state still ``locked`` is a silent loss.
 SILENT_AFTER_SPACINGS = 1.5
@@ -135,35 +125,12 @@ class RunResult:
     laps: tuple[dict[str, float | int], ...] = ()
 
 
-class _Tracking:
-    """The nearest point of the planned path to each sample, searched in a window around the
-    last one (as :class:`twin.metrics.PathTracking` does), re-seated on the nearest point of the
-    whole path where that is nearer by more than :data:`RESEAT_SLACK_M`."""
-
-    def __init__(self, path: PlannedPath) -> None:
-        self._path = path
-        self._s = 0.0
-        self.reseated = 0
-
-    def nearest(self, x: float, y: float) -> NearestPoint:
-        path = self._path
-        near = path.nearest(x, y, hint_s=self._s, window_m=TRUTH_SEARCH_WINDOW_M)
-        distance = math.hypot(x - near.x, y - near.y)
-        if distance > RESEAT_CHECK_M:
-            whole = path.nearest(x, y)
-            if math.hypot(x - whole.x, y - whole.y) < distance - RESEAT_SLACK_M:
-                near = whole
-                self.reseated += 1
-        self._s = near.s
-        return near
-
-
 class _Deviation:
     """The running sums of the Table 3 metric: Σ|x − x_ref|, Σ|y − y_ref|, the samples and the
     largest offset from the plan."""
 
     def __init__(self, path: PlannedPath) -> None:
-        self.tracking = _Tracking(path)
+        self.tracking = PathReference(path)
         self.sum_x = 0.0
         self.sum_y = 0.0
         self.samples = 0
@@ -171,12 +138,12 @@ class _Deviation:
 
     def sample(self, x: float, y: float) -> float:
         """One sample at (x, y); its signed offset from the plan, m."""
-        near = self.tracking.nearest(x, y)
-        self.sum_x += abs(x - near.x)
-        self.sum_y += abs(y - near.y)
+        ref_x, ref_y, cross_track = self.tracking.nearest(x, y)
+        self.sum_x += abs(x - ref_x)
+        self.sum_y += abs(y - ref_y)
         self.samples += 1
-        self.max_offset = max(self.max_offset, abs(near.cross_track_m))
-        return near.cross_track_m
+        self.max_offset = max(self.max_offset, abs(cross_track))
+        return cross_track
 
     @property
     def sums(self) -> tuple[float, float]:

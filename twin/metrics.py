@@ -5,8 +5,20 @@ uses the mean over samples of |x_true − x_ref| and |y_true − y_ref|, where (
 point of the planned path nearest to the true position (PAPER.md). Samples are taken at the
 guidance rate while the vehicle is on its way (not after it has finished an open path).
 
-The nearest point is searched in a window around the previous one (:class:`PathTracking`), so
-that where two legs of the path come close the truth stays on the leg it is driving.
+The reference point is found by :class:`PathReference`, the one implementation of it that the
+twin's metrics, its snapshot and the experiments share: the nearest point is searched in a window
+of ±:data:`TRUTH_SEARCH_WINDOW_M` around the previous one (so that where two legs of the path come
+close the truth stays on the leg it is driving), and the whole path is searched beside it; where
+the whole path has a point nearer than the window's, by more than :data:`RESEAT_SLACK_M`, the
+reference is re-seated there. A window alone loses its leg once the truth is some decimetres off
+the plan at a corner or at the close of a lap (it stays on the leg it came in on and reads the
+next leg's driving as an offset of metres); the global search alone would be right for the offset
+too, but the window keeps the progress along the path. That progress only moves forward
+(modulo a lap on a closed path): a nearest point behind it gives the sample its right reference
+and offset, but the next window is still searched around the progress, so that near a
+trapezoid's corners, where the legs before and after the corner are nearly as near, the search
+does not swap legs back and forth, and on a path that comes back along itself (the curve there
+and back) a tie between the two passes keeps the one being driven.
 
 :class:`MeasuringInstrument` is the same metric as read through a measuring instrument with an
 error of its own: a labelled option of the metric, for comparing with a measured table.
@@ -22,6 +34,44 @@ from twin.paths import Path
 #: How far the progress along the path may move between two metric samples when the nearest
 #: point to the truth is searched (a window around the last one keeps laps apart).
 TRUTH_SEARCH_WINDOW_M = 0.5
+#: The nearest point of the whole path replaces the window's when it is nearer by more than this,
+#: m (a tie, as at a corner vertex both searches reach, keeps the window's).
+RESEAT_SLACK_M = 1e-6
+
+
+class PathReference:
+    """The point of a planned path nearest to a moving position (see the module's docstring):
+    searched in a window around the progress so far, re-seated on the nearest point of the whole
+    path where that is nearer, the progress kept monotonic."""
+
+    __slots__ = ("_path", "reseated", "s")
+
+    def __init__(self, path: Path) -> None:
+        self._path = path
+        #: The progress along the path, m (in [0, L) on a closed path).
+        self.s = 0.0
+        #: How many samples were re-seated on the nearest point of the whole path.
+        self.reseated = 0
+
+    def nearest(self, x: float, y: float) -> tuple[float, float, float]:
+        """The reference point for (x, y) and the signed offset from it: (x_ref, y_ref,
+        cross_track_m), cross-track positive left of the direction of travel."""
+        path = self._path
+        s, ref_x, ref_y, cross, _heading, _segment = path.nearest_fields(
+            x, y, self.s, TRUTH_SEARCH_WINDOW_M
+        )
+        g_s, g_x, g_y, g_cross, _g_heading, _g_segment = path.nearest_fields(x, y)
+        if abs(g_cross) < abs(cross) - RESEAT_SLACK_M:
+            self.reseated += 1
+            s, ref_x, ref_y, cross = g_s, g_x, g_y, g_cross
+        ahead = s - self.s
+        if path.closed:
+            # Ahead by less than half a lap counts as ahead; the rest lies behind.
+            half = 0.5 * path.length
+            ahead = (ahead + half) % path.length - half
+        if ahead > 0.0:
+            self.s = s
+        return ref_x, ref_y, cross
 
 
 @dataclass(frozen=True, slots=True)
@@ -102,11 +152,11 @@ class PathTracking:
     """The true position against the planned path: the reference point, the cross-track offset
     and the running figures, sampled at the guidance rate."""
 
-    __slots__ = ("_path", "_s", "cross_track_m", "metrics", "ref_x", "ref_y")
+    __slots__ = ("_path", "cross_track_m", "metrics", "ref_x", "ref_y", "reference")
 
     def __init__(self, path: Path, x: float, y: float) -> None:
         self._path = path
-        self._s = 0.0
+        self.reference = PathReference(path)
         #: The path point nearest to the truth at the last sample, m.
         self.ref_x = x
         self.ref_y = y
@@ -125,10 +175,7 @@ class PathTracking:
         """One sample at the true position (x, y), with the two heading errors against the
         truth and the guidance's progress along the path (which counts the laps)."""
         path = self._path
-        s, ref_x, ref_y, cross_track, _heading, _segment = path.nearest_fields(
-            x, y, self._s, TRUTH_SEARCH_WINDOW_M
-        )
-        self._s = s
+        ref_x, ref_y, cross_track = self.reference.nearest(x, y)
         self.ref_x, self.ref_y, self.cross_track_m = ref_x, ref_y, cross_track
         self.metrics.add(x - ref_x, y - ref_y, cross_track, heading_error, inertial_heading_error)
         if path.closed:
@@ -142,22 +189,21 @@ class MeasuringInstrument:
         The paper does not say how it measured the deviation; any floor marking or tracking system
         has an error of its own. Each sample of the true position is read as
         (x + e_x, y + e_y), e ~ N(0, σ²) per axis and sample, from the run's own ``instrument``
-        stream, and the deviation is taken against the path point nearest to that reading (searched
-        as :class:`PathTracking` does). The mean |x − x_ref| then grows with σ, most where the true
+        stream, and the deviation is taken against the path point nearest to that reading
+        (:class:`PathReference`). The mean |x − x_ref| then grows with σ, most where the true
         deviation is small: a 1 cm instrument alone reads a perfect straight run as √(2/π)·σ = 0.8 cm
     across it (the error along the path moves the reference point, not the deviation).
     """
 
-    __slots__ = ("_draw", "_path", "_s", "_sum_dx", "_sum_dy", "label", "samples", "sigma_m")
+    __slots__ = ("_draw", "_reference", "_sum_dx", "_sum_dy", "label", "samples", "sigma_m")
 
     def __init__(self, path: Path, sigma_m: float, seed: int, label: str = "") -> None:
         if not (math.isfinite(sigma_m) and sigma_m >= 0.0):
             raise ValueError("sigma_m must be finite and >= 0")
-        self._path = path
+        self._reference = PathReference(path)
         self.sigma_m = sigma_m
         self.label = label or f"instrument σ = {100.0 * sigma_m:g} cm per axis"
         self._draw = NormalStream(spawn_generators(seed)["instrument"])
-        self._s = 0.0
         self._sum_dx = 0.0
         self._sum_dy = 0.0
         self.samples = 0
@@ -167,10 +213,7 @@ class MeasuringInstrument:
         sigma = self.sigma_m
         mx = x + sigma * self._draw.next()
         my = y + sigma * self._draw.next()
-        s, ref_x, ref_y, _cross, _heading, _segment = self._path.nearest_fields(
-            mx, my, self._s, TRUTH_SEARCH_WINDOW_M
-        )
-        self._s = s
+        ref_x, ref_y, _cross = self._reference.nearest(mx, my)
         self._sum_dx += abs(mx - ref_x)
         self._sum_dy += abs(my - ref_y)
         self.samples += 1
