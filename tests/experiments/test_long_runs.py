@@ -61,7 +61,24 @@ def test_a_lap_closed_decimetres_off_is_measured_against_the_plan() -> None:
     for x, y, offset in zip(trace.true_x_m, trace.true_y_m, trace.cross_track_m, strict=True):
         near = path.nearest(float(x), float(y))
         assert abs(offset) == pytest.approx(math.hypot(x - near.x, y - near.y), abs=1e-3)
-    assert result.figures[MAX_OFFSET] < 0.5 and result.figures["tracking_reseated"] > 0
+    assert result.figures[MAX_OFFSET] < 0.5
+    assert result.figures["max_cross_track_m"] == result.figures[MAX_OFFSET]
+
+
+def test_a_many_lap_run_gives_the_same_figures_from_the_twin_and_the_experiment() -> None:
+    """Three laps of the conventional mode, decimetres off by the end and re-seated many times:
+    the twin's own metrics and the experiment's are the same reference, to the last bit."""
+    config = TwinConfig(mode=ModeConfig.conventional())
+    result = drive(config, 2, laps=3)
+    figures = result.figures
+    assert figures["laps"] == 3 and figures["tracking_reseated"] > 0
+    assert figures[X_DEV] == figures["mean_abs_x_dev_m"]
+    assert figures[Y_DEV] == figures["mean_abs_y_dev_m"]
+    assert figures[MAX_OFFSET] == figures["max_cross_track_m"]
+    for lap in result.laps:
+        assert lap["plan_mean_abs_x_dev_m"] == lap["mean_abs_x_dev_m"]
+        assert lap["plan_mean_abs_y_dev_m"] == lap["mean_abs_y_dev_m"]
+        assert lap["plan_max_offset_m"] == lap["max_cross_track_m"]
 
 
 def test_the_silent_loss_watch() -> None:
