@@ -61,6 +61,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+import numpy.typing as npt
 from pydantic import Field
 
 from twin.fix_filter import HEADING, SCALE, FixFilter, FixUpdate
@@ -74,6 +75,7 @@ from twin.magnets import (
     NailDetector,
     NailPass,
     SensorBar,
+    dipole_field_z_tesla,
 )
 from twin.nails import NailMap, NailMapConfig
 from twin.navigation import NavigationEstimate
@@ -82,6 +84,8 @@ from twin.snapshot import LineEvent, LineStatus, NailEvent, Pose
 from twin.vehicle import VehicleTruth
 
 DEG = math.pi / 180.0
+
+FloatArray = npt.NDArray[np.float64]
 
 #: Preference for readings near the bar's centre when choosing a pass's reading: a share of
 #: the calibrated sum given up per linear range of offset (small beside the sum's own fall-off
@@ -863,7 +867,41 @@ class NailNavigation:
 
 class _ReadingVariance:
     """R of a reading: bar noise and ADC step through k*, the calibration's residual, the
-    floor's share of Δd, the nails' placement, and the sweep's slope beyond the linear range."""
+    nails' placement, the error of k* and of the sweep's table for the nail and the floor as
+    they are, and beyond the linear range the sweep's slope.
+
+    R is the sum of
+
+    - the ΔU noise through k*: σ_ΔU² = 2·(G·σ_n)² + 2·LSB²/12, (k*·σ_ΔU)²;
+    - the calibration fit's largest residual as a uniform error, r_max²/3;
+    - the nails' placement, σ_p²;
+    - the error of k* and of the sweep's table for a nail and a floor that are not the bench's:
+      the larger of (``reading_gain_sigma``·Δd)² (the gain error the navigation assumes of
+      every reading) and σ_table²(Δd), below, derived from the budget's tolerances;
+    - for a table reading (beyond the linear range, read off the calibration sweep) the ΔU
+      noise over the sweep's flatter slope, (σ_ΔU / |dΔU/dd|)², and for an ambiguous one the
+      ambiguity range.
+
+    **σ_table.** Eq. 12's line and the sweep's table are ΔU_0(d), the bench nail (moment m) at
+    the nominal height h_0; a nail in the floor has ΔU(d; m·(1 + ε), h_0 + δh) with
+    ε ~ N(0, σ_m²) (the nails' strength tolerance, ``strength_sigma``) and δh ~ N(0, σ_h²) (the
+    floor's height at the nail, ``floor_height_sigma_m``), and a reading d_r = ΔU_0⁻¹(ΔU) comes
+    from the true offset d_t that solves ΔU(d_t; ε, δh) = ΔU_0(d_r). Near the centre that is
+    k*'s error: ΔU ∝ m·(1 + ε) and, for a dipole at h ≈ 45 mm, ∝ h⁻³ or steeper, so
+    d_t/d_r ≈ 1 − ε + 3·δh/h (about 13 % per 2 mm). Towards the differential's extremum (31 mm)
+    the curve flattens and the same few per cent of ΔU move d_t by centimetres: with the
+    sensors 2 mm higher the extremum's ΔU is reached by no nail, and one at 30.8 mm reads
+    21.8 mm. Each source is taken at ±1σ alone (the other
+    nominal), d_t solved on the monotonic side of its curve (at its extremum where the reading
+    is beyond what that curve reaches), and the half-spreads add in quadrature:
+
+        σ_table²(d_r) = ((d_t(+σ_h) − d_t(−σ_h)) / 2)² + ((d_t(+σ_m) − d_t(−σ_m)) / 2)²
+
+    (0.6 mm at 5 mm, 1.3 mm at 10 mm, 3.0 mm at 18 mm, 6.0 mm at 23 mm with the realistic
+    budget's 2 mm and 2 %), computed once on a grid of |d_r| from the bar's own dipole model (the
+    sensors' spacing and depth, :mod:`twin.magnets`) and interpolated. The ideal budget
+    (identical nails, a flat floor) gives 0, leaving ``reading_gain_sigma`` alone.
+    """
 
     __slots__ = (
         "_ambiguous_var",
@@ -873,6 +911,8 @@ class _ReadingVariance:
         "_gain_var",
         "_offsets",
         "_slopes",
+        "_table_offsets",
+        "_table_var",
         "placement_var",
     )
 
@@ -907,9 +947,18 @@ class _ReadingVariance:
         self._centre_slope = 1.0 / k if k > 0.0 else 1.0
         span = calibration.table_range_m - calibration.unambiguous_range_m
         self._ambiguous_var = max(span, 0.0) ** 2
+        self._table_offsets, self._table_var = _table_error_variance(
+            magnets, nails.strength_sigma, nails.floor_height_sigma_m
+        )
+
+    def table_error_sigma_m(self, delta_d_m: float) -> float:
+        """σ_table of a table reading at ``delta_d_m`` (see the class's docstring), m."""
+        return math.sqrt(float(np.interp(abs(delta_d_m), self._table_offsets, self._table_var)))
 
     def __call__(self, lateral: LateralReading, delta_d_m: float) -> float:
-        variance = self._base_var + self._gain_var * delta_d_m * delta_d_m
+        gain_var = self._gain_var * delta_d_m * delta_d_m
+        table_var = float(np.interp(abs(delta_d_m), self._table_offsets, self._table_var))
+        variance = self._base_var + max(gain_var, table_var)
         if not lateral.in_range:
             # A table reading: the same ΔU noise over the sweep's flatter slope.
             slope = float(np.interp(delta_d_m, self._offsets, self._slopes))
@@ -918,6 +967,47 @@ class _ReadingVariance:
             if lateral.ambiguous:
                 variance += self._ambiguous_var
         return variance
+
+
+#: The grid of |Δd| the table's error is computed on, m (to beyond the differential's extremum).
+TABLE_ERROR_GRID_M = np.linspace(0.0, 0.06, 601)
+
+
+def _table_error_variance(
+    magnets: MagnetConfig, strength_sigma: float, height_sigma_m: float
+) -> tuple[FloatArray, FloatArray]:
+    """σ_table² of a table reading on a grid of |Δd| (:class:`_ReadingVariance`): the grid, up
+    to the nominal curve's extremum, and the variance at each point, m²."""
+
+    def delta_u(d: FloatArray, moment_scale: float, height_offset_m: float) -> FloatArray:
+        depth = magnets.dipole_depth_m + height_offset_m
+        left, right = magnets.sensor_lateral_m
+        moment = magnets.moment_am2 * moment_scale
+        b1 = dipole_field_z_tesla(0.0, d - left, depth, moment)
+        b2 = dipole_field_z_tesla(0.0, d - right, depth, moment)
+        return np.asarray(b1 - b2, dtype=float)
+
+    grid = TABLE_ERROR_GRID_M
+    nominal = delta_u(grid, 1.0, 0.0)
+    top = int(np.argmax(nominal))
+    offsets = grid[: top + 1]
+    readings = nominal[: top + 1]
+
+    def true_offsets(moment_scale: float, height_offset_m: float) -> FloatArray:
+        # The true offsets whose ΔU on this nail's curve is the table's at each reading; the
+        # curve's extremum where the reading is beyond what it reaches.
+        curve = delta_u(grid, moment_scale, height_offset_m)
+        peak = int(np.argmax(curve))
+        return np.asarray(np.interp(readings, curve[: peak + 1], grid[: peak + 1]), dtype=float)
+
+    variance = np.zeros(offsets.size)
+    if strength_sigma > 0.0:
+        spread = true_offsets(1.0 - strength_sigma, 0.0) - true_offsets(1.0 + strength_sigma, 0.0)
+        variance += (0.5 * spread) ** 2
+    if height_sigma_m > 0.0:
+        spread = true_offsets(1.0, height_sigma_m) - true_offsets(1.0, -height_sigma_m)
+        variance += (0.5 * spread) ** 2
+    return offsets, variance
 
 
 def _detection_range(bar: SensorBar, magnets: MagnetConfig, start_m: float) -> float:
