@@ -50,9 +50,11 @@ class NailEvent:
 
     ``kind``: ``read`` (a reading that was used), ``ambiguous`` (used, but read beyond the
     sensor pair's unambiguous range, where a nail farther out would read alike: the bar is
-    near the edge of its reach), ``clipped`` (a channel clipped or the offset lay
-    outside the calibrated range: not used), ``unmatched`` (no map nail near where it was read),
-    or ``missed`` (the estimate passed a map nail and the bar read nothing). ``delta_d_m`` is the
+    near the edge of its reach), ``clipped`` (a channel clipped or the offset lay outside the
+    calibrated range: weighed as a coarse fix, the nail on the side read and somewhere between
+    the calibrated range and the bar's detection range, with the variance of that span),
+    ``unmatched`` (no map nail near where it was read), or ``missed`` (the estimate passed a
+    map nail and the bar read nothing). ``delta_d_m`` is the
     measured lateral offset of the nail in the bar frame (eq. 12, positive to the left);
     ``correction_m`` the shift of the position estimate across the path and
     ``heading_correction_rad`` the heading fix, both zero when nothing was applied.
@@ -60,7 +62,8 @@ class NailEvent:
     A reading that could be used is weighed against the estimate (:mod:`twin.fix_filter`):
     ``decision`` is ``applied`` (within the gate, the estimate corrected by the Kalman gain),
     ``gated`` (its innovation beyond the gate: not used, the estimate untouched) or ``unused``
-    (nothing to weigh: clipped, unmatched, missed). ``innovation_m`` is how far across the
+    (nothing to weigh: unmatched, missed). ``read``, ``ambiguous`` and ``clipped`` readings are
+    each ``applied`` or ``gated``. ``innovation_m`` is how far across the
     heading the reading puts the bar from where the estimate had it, ``innovation_sigma_m``
     the σ expected of that (estimate and reading together), both zero when unused;
     ``cross_sigma_m`` and ``heading_sigma_rad`` are the estimate's 1σ across the heading at the

@@ -8,7 +8,7 @@ import pytest
 from twin.fix_filter import BIAS
 from twin.heading_filter import HeadingFilter, HeadingFilterConfig
 from twin.magnets import MagnetConfig, SensorBar, calibrate
-from twin.nail_navigation import NailNavigation, NailNavigationConfig
+from twin.nail_navigation import NailNavigation, NailNavigationConfig, _table_error_variance
 from twin.nails import NailMap, NailMapConfig, NailSpec
 from twin.navigation import NavigationEstimate
 from twin.noise import NormalStream
@@ -241,3 +241,33 @@ def test_a_misplaced_nail_is_gated_and_does_not_move_the_estimate() -> None:
     assert events[5].innovation_m == pytest.approx(0.0, abs=2e-3)
     assert run.estimate.y == pytest.approx(0.015, abs=2e-3)
     assert run.nails.line_status().state == "locked"
+
+
+def test_the_table_error_follows_the_floor_and_the_nails_tolerances() -> None:
+    """σ_table from the budget's 2 mm of floor height and 2 % of nail strength: about 13 % of the
+    offset near the centre (k*'s error), growing to millimetres towards the differential's
+    extremum; nothing for identical nails on a flat floor."""
+    magnets = MagnetConfig()
+    offsets, variance = _table_error_variance(magnets, 0.02, 0.002)
+    sigma = np.sqrt(variance)
+    at = {d: float(np.interp(d, offsets, sigma)) for d in (0.005, 0.01, 0.018, 0.023)}
+    assert at[0.005] / 0.005 == pytest.approx(0.13, abs=0.02)
+    assert at[0.01] / 0.01 == pytest.approx(0.13, abs=0.02)
+    assert 0.0025 < at[0.018] < 0.0035 and 0.005 < at[0.023] < 0.007
+    # A nail 30.8 mm off under sensors 2 mm high reads as nearer: the spread reaches centimetres.
+    assert float(np.max(sigma)) > 0.005
+    _offsets, flat = _table_error_variance(magnets, 0.0, 0.0)
+    assert not np.any(flat)
+
+
+def test_a_reading_far_out_weighs_less_with_the_realistic_tolerances() -> None:
+    """The same reading near the edge of the linear range, with the nails' tolerances and
+    without: the tolerances make it count for less (a larger R, a smaller correction)."""
+    corrections = []
+    for nails in (NailMapConfig(strength_sigma=0.0, floor_height_sigma_m=0.0), NailMapConfig()):
+        run = Run(nails_x=(0.5,), nails=nails, navigation=LOOSE_START)
+        events = run.drive(1.0, truth_y=-0.017)
+        applied = [e for e in events if e.decision == "applied"]
+        assert len(applied) == 1
+        corrections.append(abs(applied[0].correction_m))
+    assert corrections[1] < corrections[0]
