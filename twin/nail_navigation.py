@@ -367,6 +367,8 @@ class NailNavigation:
         self._scale_estimate = 0.0
         self._last_fix_odometer = 0.0
         self._end_turn()
+        # A turn under way when the turn watch (re)starts is not measured (:meth:`turn_step`).
+        self._turn_cut = False
         self._turn_rate = navigation.turn_rate_threshold_rad_s
         self._drift_change_sigma = navigation.drift_change_sigma_dps * DEG
         self._suspect = False
@@ -451,6 +453,7 @@ class NailNavigation:
         self._samples.clear()
         self._watched.clear()
         self._end_turn()
+        self._turn_cut = True
         self._suspect = False
         self.line.open_window(t, estimate.pose(), reason)
 
@@ -472,7 +475,8 @@ class NailNavigation:
         """One navigation step of the turn watch: while the gyro turns fast the two angles are
         summed; when the turn ends, their difference is weighed as a measurement of the gyro's
         scale factor (and drift) left: z = Σ(Δψ_g − drift removed) − Σ Δψ_odo
-        = s·Δψ_g + β·T + ε, H = [0, 0, 0, T, Δψ_g]."""
+        = s·Δψ_g + β·T + ε, H = [0, 0, 0, T, Δψ_g]. A turn already under way when a fix window
+        opens (:meth:`open_window`) is not weighed: only a whole turn is."""
         if abs(gyro_turn_rad) > self._turn_rate * dt_s:
             self._turn_gyro += gyro_turn_rad
             self._turn_odometry += odometry_turn_rad
@@ -480,6 +484,18 @@ class NailNavigation:
             self._turn_travel += abs(distance_m)
             self._turn_drift_removed += drift_removed_rad
             return
+        if self._turn_cut:
+            self._turn_cut = False
+            if self._turn_time > 0.0:
+                # The turn was under way when the window opened (the correction switched on
+                # while pivoting): its sums miss the turn's start, where the gyro's output
+                # latency puts it ω·τ behind the encoders (0.3° at 70 °/s), a difference a
+                # whole turn cancels and a part of one does not. Weighed as a scale-factor and
+                # drift error, such a part moved the heading through its covariance with the
+                # drift built up since the last fix by degrees after a conventional-mode start,
+                # and shrank that covariance on no evidence.
+                self._end_turn()
+                return
         if self._turn_time == 0.0:
             return
         turned = self._turn_gyro

@@ -48,7 +48,7 @@ class FilterState:
 class NailEvent:
     """One pass of the sensor bar over a nail.
 
-    ``kind``: ``read`` (a reading that was used), ``ambiguous`` (used, but read beyond the
+    ``kind``: ``read`` (a reading within the bar's range), ``ambiguous`` (read beyond the
     sensor pair's unambiguous range, where a nail farther out would read alike: the bar is
     near the edge of its reach), ``clipped`` (a channel clipped or the offset lay outside the
     calibrated range: weighed as a coarse fix, the nail on the side read and somewhere between
