@@ -1,5 +1,6 @@
 """The running figures and the truth's reference point on the planned path."""
 
+import itertools
 import math
 
 import pytest
@@ -55,7 +56,7 @@ def _distance_to_path(path: Path, x: float, y: float) -> float:
     points = list(path.waypoints.tolist())
     if path.closed:
         points.append(points[0])
-    for (ax, ay), (bx, by) in zip(points[:-1], points[1:], strict=True):
+    for (ax, ay), (bx, by) in itertools.pairwise(points):
         dx, dy = bx - ax, by - ay
         t = min(max(((x - ax) * dx + (y - ay) * dy) / (dx * dx + dy * dy), 0.0), 1.0)
         best = min(best, math.hypot(x - ax - t * dx, y - ay - t * dy))
