@@ -61,7 +61,24 @@ def test_a_lap_closed_decimetres_off_is_measured_against_the_plan() -> None:
     for x, y, offset in zip(trace.true_x_m, trace.true_y_m, trace.cross_track_m, strict=True):
         near = path.nearest(float(x), float(y))
         assert abs(offset) == pytest.approx(math.hypot(x - near.x, y - near.y), abs=1e-3)
-    assert result.figures[MAX_OFFSET] < 0.5 and result.figures["tracking_reseated"] > 0
+    assert result.figures[MAX_OFFSET] < 0.5
+    assert result.figures["max_cross_track_m"] == result.figures[MAX_OFFSET]
+
+
+def test_a_many_lap_run_gives_the_same_figures_from_the_twin_and_the_experiment() -> None:
+    """Three laps of the conventional mode, decimetres off by the end and re-seated many times:
+    the twin's own metrics and the experiment's are the same reference, to the last bit."""
+    config = TwinConfig(mode=ModeConfig.conventional())
+    result = drive(config, 2, laps=3)
+    figures = result.figures
+    assert figures["laps"] == 3 and figures["tracking_reseated"] > 0
+    assert figures[X_DEV] == figures["mean_abs_x_dev_m"]
+    assert figures[Y_DEV] == figures["mean_abs_y_dev_m"]
+    assert figures[MAX_OFFSET] == figures["max_cross_track_m"]
+    for lap in result.laps:
+        assert lap["plan_mean_abs_x_dev_m"] == lap["mean_abs_x_dev_m"]
+        assert lap["plan_mean_abs_y_dev_m"] == lap["mean_abs_y_dev_m"]
+        assert lap["plan_max_offset_m"] == lap["max_cross_track_m"]
 
 
 def test_the_silent_loss_watch() -> None:
@@ -121,13 +138,16 @@ def test_switched_on_beyond_reach_the_line_is_lost_with_the_alarm() -> None:
 
 
 def test_a_drift_step_keeps_the_line_or_stops_the_vehicle() -> None:
-    """0.5 °/s at t = 15 s on the realistic floor: seed 0 keeps the line; on seed 4 the nail
-    after it is under-read from the sweep table, the drift is learnt too slowly and the line is
-    lost: the vehicle stops with the alarm raised, within the grace of a silent loss."""
+    """0.5 °/s at t = 15 s on the realistic floor: seeds 0 and 4 keep the line (on seed 4 the
+    nail after the step, 30 mm off, is under-read as 17 mm; weighed with the error the floor's
+    height and the nail's strength give such a reading, it no longer throws the estimate off);
+    on seed 6 the drift is learnt too slowly and the line is lost: the vehicle stops with the
+    alarm raised, within the grace of a silent loss."""
     config = TwinConfig()
-    kept = drift_step(config, 0)
-    assert not kept.line_lost and kept.max_after_step_m < 0.065
-    lost = drift_step(config, 4)
+    for seed in (0, 4):
+        kept = drift_step(config, seed)
+        assert not kept.line_lost and kept.max_after_step_m < 0.065
+    lost = drift_step(config, 6)
     assert lost.line_lost and lost.stopped_by_alarm and not lost.silent_loss
     assert lost.longest_beyond_capture_locked_s < 1.0
 
