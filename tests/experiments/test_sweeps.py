@@ -32,10 +32,6 @@ ONE_LAP = ["--profile", "extended", "--laps", "1"]
 TABLE3 = ["table3", "--seeds", "2", *ONE_LAP, "--jobs", "2"]
 #: table3 --seeds 2, one profile: two paths, two modes, two seeds.
 TABLE3_RUNS = 8
-#: The same runs with the trapezoid driven five laps: the sweep that a test stops after its
-#: first two runs. At least two five-lap runs are then left, so it is still running when the
-#: signal lands, however busy the machine; with one lap each, the rest could be over first.
-LONG_TABLE3 = ["table3", "--seeds", "2", "--profile", "extended", "--laps", "5", "--jobs", "2"]
 DEADLINE_S = 300.0
 COUNTS = re.compile(r"runs: (\d+) computed, (\d+) read from")
 
@@ -55,6 +51,13 @@ def run_files(out: Path) -> list[Path]:
     return [f for f in (out / "runs").glob("*/*.json") if f.name != "config.json"]
 
 
+def _sigint_as_in_a_terminal() -> None:
+    """In the child before it runs: SIGINT's default action, as a command typed at a terminal
+    has it. A suite started in the background (``scripts/test &``) has SIGINT ignored, every
+    child inherits that, and Python then leaves it ignored: a Ctrl-C would never arrive."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 class Command:
     """``python -m experiments ARGS`` (or another module's) in a process group of its own."""
 
@@ -69,6 +72,7 @@ class Command:
             stderr=subprocess.PIPE,
             text=True,
             start_new_session=True,
+            preexec_fn=_sigint_as_in_a_terminal,
         )
 
     def wait(self) -> tuple[int, str, str]:
@@ -119,14 +123,6 @@ def reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """table3 --seeds 2 in one go, on the process pool."""
     out = tmp_path_factory.mktemp("reference")
     assert _run(*TABLE3, "--out", out, "--no-progress") == 0
-    return out
-
-
-@pytest.fixture(scope="module")
-def long_reference(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The long sweep in one go, on the process pool."""
-    out = tmp_path_factory.mktemp("long-reference")
-    assert _run(*LONG_TABLE3, "--out", out, "--no-progress") == 0
     return out
 
 
@@ -195,13 +191,10 @@ def test_a_resumed_sweep_recomputes_nothing(
 
 
 def test_a_killed_sweep_resumes_to_the_same_bytes(
-    long_reference: Path,
-    tmp_path: Path,
-    command: type[Command],
-    capsys: pytest.CaptureFixture[str],
+    reference: Path, tmp_path: Path, command: type[Command], capsys: pytest.CaptureFixture[str]
 ) -> None:
     out = tmp_path / "killed"
-    sweep = command(*LONG_TABLE3, "--out", out, "--no-progress")
+    sweep = command(*TABLE3, "--out", out, "--no-progress")
     wait_for_runs(out, 2, sweep)
     sweep.signal(signal.SIGKILL)
     assert sweep.wait()[0] == -signal.SIGKILL
@@ -213,21 +206,18 @@ def test_a_killed_sweep_resumes_to_the_same_bytes(
     for file in run_files(out):
         assert json.loads(file.read_text())["format"] == 1
     capsys.readouterr()
-    assert _run(*LONG_TABLE3, "--out", out, "--no-progress", "--resume") == 0
+    assert _run(*TABLE3, "--out", out, "--no-progress", "--resume") == 0
     assert _counts(capsys.readouterr().out) == (TABLE3_RUNS - done, done)
-    assert (out / "table3.json").read_bytes() == (long_reference / "table3.json").read_bytes()
-    assert _run(*LONG_TABLE3, "--out", out, "--no-progress", "--resume") == 0
+    assert (out / "table3.json").read_bytes() == (reference / "table3.json").read_bytes()
+    assert _run(*TABLE3, "--out", out, "--no-progress", "--resume") == 0
     assert _counts(capsys.readouterr().out) == (0, TABLE3_RUNS)
 
 
 def test_ctrl_c_on_a_dask_sweep_keeps_the_finished_runs(
-    long_reference: Path,
-    tmp_path: Path,
-    command: type[Command],
-    capsys: pytest.CaptureFixture[str],
+    reference: Path, tmp_path: Path, command: type[Command], capsys: pytest.CaptureFixture[str]
 ) -> None:
     out = tmp_path / "interrupted"
-    sweep = command(*LONG_TABLE3, "--executor", "dask", "--out", out, "--no-progress")
+    sweep = command(*TABLE3, "--executor", "dask", "--out", out, "--no-progress")
     wait_for_runs(out, 2, sweep)
     sweep.signal(signal.SIGINT, group=True)  # what Ctrl-C in a terminal does
     code, _, stderr = sweep.wait()
@@ -238,9 +228,9 @@ def test_ctrl_c_on_a_dask_sweep_keeps_the_finished_runs(
     assert done < TABLE3_RUNS
     # Resumed on the process pool: the runs do not remember where they were computed.
     capsys.readouterr()
-    assert _run(*LONG_TABLE3, "--out", out, "--no-progress", "--resume") == 0
+    assert _run(*TABLE3, "--out", out, "--no-progress", "--resume") == 0
     assert _counts(capsys.readouterr().out) == (TABLE3_RUNS - done, done)
-    assert (out / "table3.json").read_bytes() == (long_reference / "table3.json").read_bytes()
+    assert (out / "table3.json").read_bytes() == (reference / "table3.json").read_bytes()
 
 
 def test_a_changed_configuration_is_not_mixed_with_old_runs(
