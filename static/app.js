@@ -44,6 +44,7 @@ const state = {
   compare: undefined, // null: none runs; undefined: not known (no /api/compare)
   drift: null, recordings: [], recording: null, playback: null, status: null, fault: null,
   alarms: [], // the navigation's alarms at the instant shown: [{twin, what}]
+  modeChanges: 0, // switch changes sent and not yet answered: the switches show the user's choice
   features: { compare: false, recordings: false, cursor: false, scenarioView: false },
   scenarioKey: null, // what the scenario box shows (name, origin, fit)
 };
@@ -530,6 +531,9 @@ function renderMode(mode) {
   const toggle = $("mode-toggle");
   setText(toggle, `mode: ${mode.name} (switch to ${mode.name === "improved" ? "conventional" : "improved"})`);
   toggle.dataset.mode = mode.name;
+  // A frame or a page load that reports the mode before a change's answer must not flip a
+  // switch back under the user's finger; the answer (or its failure) sets the switches.
+  if (state.modeChanges > 0) return;
   SWITCHES.forEach((key) => { $(`sw-${key}`).checked = Boolean(mode[key]); });
 }
 
@@ -1090,12 +1094,17 @@ $("mode-toggle").addEventListener("click", act(async () => {
 }));
 SWITCHES.forEach((key) => {
   $(`sw-${key}`).addEventListener("change", act(async () => {
+    state.modeChanges += 1;
+    let answer;
     try {
-      renderMode(await api("PUT", "/api/mode", { [key]: $(`sw-${key}`).checked }));
+      answer = await api("PUT", "/api/mode", { [key]: $(`sw-${key}`).checked });
     } catch (err) {
+      state.modeChanges -= 1;
       if (state.mode) renderMode(state.mode); // put the switch back where the twin is
       throw err;
     }
+    state.modeChanges -= 1;
+    renderMode(answer);
   }));
 });
 $("btn-pause").addEventListener("click", act(async () => renderSimStatus(await api("POST", "/api/sim/pause"))));
