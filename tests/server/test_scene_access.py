@@ -100,10 +100,10 @@ def test_the_own_origin_watches_and_steers_only_with_the_token(
     assert not gate.may_steer(None)
 
 
+@pytest.mark.parametrize("scene", [None], ids=["open"], indirect=True)
 def test_without_a_token_a_client_of_the_own_origin_steers(scene: tuple[Any, SceneGate]) -> None:
     server, gate = scene
-    if gate.token is not None:
-        pytest.skip("the open case")
+    assert gate.token is None
 
     async def connect() -> None:
         protocol = websockets.Subprotocol(f"viser-v{viser.__version__}")
