@@ -46,10 +46,6 @@ class Service:
     def viser_port(self) -> int:
         return int(self.viser_url.rstrip("/").rsplit(":", 1)[1])
 
-    def offers(self, path: str) -> bool:
-        """Whether the service has an endpoint (its OpenAPI document lists the path)."""
-        return path in self.get("/openapi.json")["paths"]
-
 
 def from_the_scene(url: str, viser_port: int) -> bool:
     """Whether a console message's page is the viser scene (under either loopback name)."""
@@ -136,13 +132,11 @@ def _defaults(service: Service) -> None:
         ("DELETE", "/api/faults/gyro-drift", None),
     ):
         assert service.http.request(method, path, json=body).status_code == 200
-    if service.offers("/api/compare"):
-        assert service.http.delete("/api/compare").status_code == 200
-    if service.offers("/api/recordings"):
-        for recording in service.get("/api/recordings")["recordings"]:
-            if recording["state"] == "recording":
-                stop = service.http.post(f"/api/recordings/{recording['id']}/stop")
-                assert stop.status_code == 200
+    assert service.http.delete("/api/compare").status_code == 200
+    for recording in service.get("/api/recordings")["recordings"]:
+        if recording["state"] == "recording":
+            stop = service.http.post(f"/api/recordings/{recording['id']}/stop")
+            assert stop.status_code == 200
 
 
 #: A straight run of 8 m with a nail every metre on the map, three of them gone from the

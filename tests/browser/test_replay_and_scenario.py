@@ -106,8 +106,6 @@ def last_main_frame(service: Service, rid: str, t_s: float) -> dict[str, Any]:
 
 
 def test_the_scene_follows_a_recording_the_dashboard_plays(service: Service, page: Any) -> None:
-    if not service.offers("/api/views/cursor"):
-        pytest.skip("this service has no view cursor")
     started = service.http.post("/api/recordings")
     assert started.status_code == 200, started.text
     rid = started.json()["id"]

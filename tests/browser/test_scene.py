@@ -7,7 +7,6 @@ import time
 from typing import Any
 
 import msgspec
-import pytest
 import zstandard
 from PIL import Image, ImageStat
 
@@ -146,15 +145,9 @@ def test_the_scene_renders_the_vehicle_path_nails_and_legend(service: Service, p
     assert "dead reckoning" in legend and "compare twin" in legend
     assert messages.visible("/compare") is False  # no compare twin runs
     poll(page, lambda: not_blank(screenshot(page)))
-    if not service.offers("/api/compare"):
-        poll(page, lambda: faded_in(page))
-        dismiss_the_software_webgl_notice(page)
-        page.screenshot(path=str(DOCS / "scene.png"))
 
 
 def test_a_compare_twin_shows_beside_the_main_one(service: Service, page: Any) -> None:
-    if not service.offers("/api/compare"):
-        pytest.skip("this service has no compare twin (PUT /api/compare is another branch's)")
     messages = open_scene(service, page)
     poll(page, lambda: messages.names() >= WANTED)
     assert service.http.put("/api/compare", json={"mode": "conventional"}).status_code == 200

@@ -241,8 +241,6 @@ def test_csv_rows_are_the_frames_the_service_sent(service: Service, page: Any) -
 
 
 def test_a_compare_twin_is_overlaid_in_every_chart_and_table(service: Service, page: Any) -> None:
-    if not service.offers("/api/compare"):
-        pytest.skip("this service has no compare twin (PUT /api/compare is another branch's)")
     open_dashboard(service, page)
     page.select_option("#compare-mode", "conventional")
     page.click("#compare-start")
@@ -250,9 +248,18 @@ def test_a_compare_twin_is_overlaid_in_every_chart_and_table(service: Service, p
         "document.getElementById('compare-now').textContent.startsWith('running')"
     )
     page.wait_for_function("live.tracks.compare && live.tracks.compare.length > 200", timeout=30000)
-    # Lockstep: the twins' rows share their instants.
-    pair = page.evaluate("[live.tracks.main.t.at(-1), live.tracks.compare.t.at(-1)]")
-    assert abs(pair[0] - pair[1]) < 0.05
+    # Lockstep: the twins' rows share their instants. Each twin's frames arrive on their own
+    # (the newest of one may be in before the other's), and the service drops frames a busy
+    # page does not take in time: so most of the instants both tracks span, not all, are in both.
+    shared, compared = page.evaluate(
+        """() => {
+            const main = live.tracks.main, compare = live.tracks.compare;
+            const instants = new Set(main.t.map((t) => t.toFixed(3)));
+            const inside = compare.t.filter((t) => t >= main.first && t <= main.last);
+            return [inside.filter((t) => instants.has(t.toFixed(3))).length, inside.length];
+        }"""
+    )
+    assert compared > 100 and shared >= 0.9 * compared, (shared, compared)
     for chart in ("heading", "xtrack", "wheels", "innovation", "gains"):
         assert page.locator(f"#legend-{chart} .entry[data-twin=compare]").count() >= 1
     page.wait_for_function("document.getElementById('c-x').textContent.endsWith('cm')")
@@ -269,8 +276,6 @@ def test_a_compare_twin_is_overlaid_in_every_chart_and_table(service: Service, p
 
 
 def test_a_recording_is_played_back_and_scrubbed(service: Service, page: Any) -> None:
-    if not service.offers("/api/recordings"):
-        pytest.skip("this service does not record (POST /api/recordings is another branch's)")
     open_dashboard(service, page)
     page.select_option("#tl-span", "10")
     page.click("#rec-start")
