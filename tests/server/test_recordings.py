@@ -170,7 +170,8 @@ def test_the_api_starts_lists_pages_downloads_and_deletes(tmp_path: Path) -> Non
             assert client.request(method, f"/api/recordings/{rid}").status_code == 409
         assert client.get(f"/api/recordings/{rid}/frames").status_code == 409
         client.put("/api/compare", json={"mode": "conventional"})
-        wait_for(lambda: client.get("/api/sim").json()["t_s"] > 1.5, what="1.5 s of run")
+        begun_s = client.get("/api/sim").json()["t_s"]
+        wait_for(lambda: client.get("/api/sim").json()["t_s"] > begun_s + 1.5, what="1.5 s of run")
         done = client.post(f"/api/recordings/{rid}/stop").json()
         assert done["state"] == "finished" and done["messages"] > 0
         assert client.post(f"/api/recordings/{rid}/stop").json() == done
@@ -200,8 +201,14 @@ def test_the_api_starts_lists_pages_downloads_and_deletes(tmp_path: Path) -> Non
         assert {f["topic"] for f in frames} >= {"/main/telemetry", "/compare/telemetry"}
         compare_only = client.get(f"/api/recordings/{rid}/frames?twin=compare&limit=5000").json()
         assert {f["frame"]["twin"] for f in compare_only["frames"]} == {"compare"}
-        span = client.get(f"/api/recordings/{rid}/frames?from_s=0.5&to_s=1&limit=5000").json()
-        assert all(0.5 <= f["time_s"] < 1.0 for f in span["frames"]) and span["frames"]
+        # The timeline starts where the run was when the recording began (on a busy machine
+        # that can be past 1 s), so the span is taken from the recording's first instant.
+        start = done["start_t_s"]
+        assert start == frames[0]["time_s"] and done["end_t_s"] - start > 1.0
+        query = f"from_s={start + 0.5}&to_s={start + 1.0}&limit=5000"
+        span = client.get(f"/api/recordings/{rid}/frames?{query}").json()
+        assert span["frames"]
+        assert all(start + 0.5 <= f["time_s"] < start + 1.0 for f in span["frames"])
 
         assert client.get("/api/recordings/nope").status_code == 404
         assert client.get("/api/recordings/..%2Fetc").status_code in (404, 422)
