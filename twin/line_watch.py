@@ -11,8 +11,14 @@ alarm, as a rule); the twin does the same from two signs:
   far across the bar a nail is still detected at all: a nail further off goes by unseen).
 
 A fresh fix window (the nail correction switched on mid-run, a search after a loss) is
-``degraded`` until its first fix, and only nails missed end it as ``lost``: σ_c is then large
-on purpose, and the first nail within the bar's reach is what the window waits for.
+``degraded`` until its first :data:`WINDOW_FIXES` fixes, and only nails missed end it as
+``lost``: σ_c is then large on purpose. The first nail within the bar's reach fixes the position
+across the path; the heading, as uncertain as the drive before the window left it, is fixed by
+the chord to the next one. Until that second nail σ_c grows with the heading's σ (from a
+conventional drive, degrees: a metre on, beyond the capture range) and says only that the nail
+*may* go by unseen; whether it does is what the window waits to see, for that one nail: a map
+nail passed without a fix after the window's first fix ends it as ``lost`` at once (the vehicle
+is then off by at most the heading's error over one nail spacing).
 
 On entering ``lost`` the response is the configured one (``stop``, ``sweep`` or ``none`` for
 ``continue``); a fix that locks the line again ends it. Each change is recorded as a
@@ -28,6 +34,10 @@ DEGRADED = "degraded"
 LOST = "lost"
 OFF = "off"
 
+#: The fixes a fresh window waits for before σ_c is judged: the position, then the chord's
+#: heading.
+WINDOW_FIXES = 2
+
 #: What the vehicle does about a lost line, by the configured ``on_lost``.
 RESPONSES = {"stop": "stop", "sweep": "sweep", "continue": "none"}
 
@@ -41,6 +51,7 @@ class LineWatch:
         "_lost_after",
         "_lost_response",
         "_lost_sigma",
+        "_window_fixes_left",
         "cross_sigma_m",
         "missed_in_row",
         "response",
@@ -70,6 +81,7 @@ class LineWatch:
         self.since_t_s = 0.0
         self.response = "none"
         self.window_open = False
+        self._window_fixes_left = 0
 
     @property
     def lost_by_sigma_m(self) -> float:
@@ -95,20 +107,23 @@ class LineWatch:
         """The nail correction is off: no line to keep."""
         self.missed_in_row = 0
         self.window_open = False
+        self._window_fixes_left = 0
         self.response = "none"
         self._enter(OFF, t, "nail correction off", estimate)
 
     def open_window(self, t: float, estimate: Pose, reason: str) -> None:
-        """A fresh fix window: ``degraded`` until its first fix."""
+        """A fresh fix window: ``degraded`` until its first :data:`WINDOW_FIXES` fixes."""
         self.missed_in_row = 0
         self.window_open = True
+        self._window_fixes_left = WINDOW_FIXES
         self._enter(DEGRADED, t, reason, estimate)
 
     def fixed(self, t: float, estimate: Pose) -> None:
         """A fix was applied."""
         self.missed_in_row = 0
         if self.window_open:
-            self.window_open = False
+            self._window_fixes_left -= 1
+            self.window_open = self._window_fixes_left > 0
         self.response = "none"
         self.judge(t, estimate, "nail fix applied")
 
@@ -120,6 +135,7 @@ class LineWatch:
     def give_up(self, t: float, estimate: Pose, reason: str) -> None:
         """The search found no line: stop with the alarm raised."""
         self.window_open = False
+        self._window_fixes_left = 0
         self.response = "stop"
         self.missed_in_row = max(self.missed_in_row, self._lost_after)
         self._enter(LOST, t, reason, estimate)
@@ -133,6 +149,10 @@ class LineWatch:
         if self.missed_in_row >= self._lost_after:
             state = LOST
             why = reason or f"{self.missed_in_row} nails in a row without a fix"
+        elif self.window_open and self.missed_in_row and self._window_fixes_left < WINDOW_FIXES:
+            # The chord had its chance: the nail after the window's first fix went by unread.
+            state = LOST
+            why = f"{reason or 'no fix'} at the nail after the fix window's first fix"
         elif self.window_open:
             state = DEGRADED
             why = reason or "fix window open"
@@ -148,6 +168,9 @@ class LineWatch:
         else:
             state = LOCKED
             why = reason or "σ across the path back within the bar's reach"
+        if state == LOST:
+            self.window_open = False  # a window that ends as lost is over
+            self._window_fixes_left = 0
         if state == LOST and self.state != LOST:
             self.response = self._lost_response
         elif state != LOST and self.response != "sweep":

@@ -734,8 +734,11 @@ class NailNavigation:
             line.passed_without_fix(t, before, "unmatched")
             return
         nail_x, nail_y = self._nail_map.surveyed_position(nail_id)
-        if nail_id in self._watched:
-            self._watched[nail_id] = True
+        # Marked read whether or not the miss watch has it yet: a nail read before the estimate
+        # came within the bar's reach of it (an estimate off by more than the reach, as a fresh
+        # window's may be) is brought within reach by its own fix, and would otherwise be
+        # watched from there and reported missed.
+        self._watched[nail_id] = True
         kind = "ambiguous" if lateral.ambiguous else "read"
         if math.isfinite(usable):
             variance = self._reading_variance(lateral, delta_d)

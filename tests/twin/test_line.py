@@ -94,6 +94,33 @@ def test_the_line_watch_states() -> None:
     assert events[1].reason == "nail missed (3 in a row)" and events[1].t_s == 4.0
 
 
+def test_a_fresh_window_waits_for_its_chord_and_gives_it_one_nail() -> None:
+    """The first fix of a window fixes the position only: σ across the path does not end the
+    window before the second; a nail passed without a fix after the first ends it at once."""
+    here = Pose(0.0, 0.0, 0.0)
+    watch = LineWatch(0.03, 0.065, 0.5, 1.0, 3, "stop", enabled=True)
+    watch.open_window(1.0, here, "switched on")
+    watch.passed_without_fix(2.0, here, "missed")  # before the first fix: three are allowed
+    assert watch.state == "degraded" and watch.window_open
+    watch.fixed(3.0, here)
+    watch.cross_sigma_m = 0.09  # beyond the capture range: the heading is not fixed yet
+    watch.judge(4.0, here)
+    assert watch.state == "degraded" and watch.window_open
+    watch.fixed(5.0, here)  # the chord's fix closes the window; σ is judged again
+    assert not watch.window_open and watch.state == "lost"
+    watch.cross_sigma_m = 0.003
+    watch.judge(6.0, here)
+    assert watch.state == "locked"
+
+    watch.open_window(7.0, here, "switched on")
+    watch.fixed(8.0, here)
+    watch.passed_without_fix(9.0, here, "missed")
+    assert watch.state == "lost" and watch.response == "stop" and not watch.window_open
+    assert watch.take_events()[-1].reason == (
+        "nail missed (1 in a row) at the nail after the fix window's first fix"
+    )
+
+
 def test_the_estimate_is_asked_for_only_when_the_state_changes() -> None:
     """judge() may be given what gives the estimate: it is called for an event only."""
     watch = LineWatch(0.03, 0.065, 0.5, 1.0, 3, "stop", enabled=True)
@@ -127,6 +154,21 @@ def test_every_snapshot_says_where_the_line_stands() -> None:
 
 
 # ------------------------------------------------------------------ switching on mid-run
+
+
+@pytest.mark.parametrize("seed", [18, 19, 21])
+def test_a_nail_read_before_the_estimate_reached_it_is_not_reported_missed(seed: int) -> None:
+    """Switched on at 15 s the estimate is off by more than the bar's reach: the first nail is
+    read before the estimated bar comes within reach of it, and its own fix brings it there.
+    It is a fix, not a miss as well."""
+    twin = Twin(TwinConfig(mode=ModeConfig.conventional()), seed=seed)
+    twin.run_for(15.0)
+    twin.set_mode(ModeConfig.improved())
+    watch = Watch(twin)
+    watch.until(t_s=24.0)
+    applied = {e.nail_id for e in watch.nail_events if e.decision == "applied"}
+    missed = {e.nail_id for e in watch.nail_events if e.kind == "missed"}
+    assert applied and not applied & missed
 
 
 @pytest.mark.parametrize(("seed", "switch_s"), [(0, 1.0), (0, 2.5), (0, 4.5), (1, 3.0), (2, 2.0)])
