@@ -86,7 +86,7 @@ def build_parser() -> argparse.ArgumentParser:
         required=True,
         metavar="FILE",
         help="what to fit to: a table (CSV, JSON or YAML: path, mode, x_cm, y_cm[, x_sd_cm, "
-        "y_sd_cm, runs]) or a logged trajectory (CSV: t_s,x_m,y_m[,yaw_rad])",
+        "y_sd_cm, runs, stopped]) or a logged trajectory (CSV: t_s,x_m,y_m[,yaw_rad])",
     )
     parser.add_argument(
         "--fit",

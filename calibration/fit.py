@@ -1,15 +1,19 @@
 """The fit: screening, optimisation, uncertainty, identifiability, validation.
 
 With m(u) the twin's prediction (mean over the common seeds) at the scaled parameters
-u ∈ [0, 1]^p (:mod:`calibration.parameters`) and y the target's numbers:
+u ∈ [0, 1]^p (:mod:`calibration.parameters`) and y the target's numbers. A table's numbers
+are of the runs that finished their lap or path, on both sides: the target's rows count the
+runs that stopped beside them, and the twin's means are over the seeds whose run finished
+(:class:`~calibration.problem.Prediction`); the runs that stopped are compared row by row
+(:func:`stopped_rows`), not fitted.
 
 1. **Weights.** Each observation's standard error σ_i, from the start point u₀:
-   σ_i² = s_i²/n_i + c_ii/N, where s_i is the target's spread of one run where it gives one,
+   σ_i² = s_i²/n_i + c_ii/N_i, where s_i is the target's spread of one run where it gives one,
    else the twin's own seed-to-seed spread (a measured run is taken to vary as the twin's runs
    do), n_i the runs the measured number is the mean of, c_ii the twin's seed-to-seed variance
-   and N the seeds (the prediction's own error). σ_i is at least :data:`SIGMA_FLOOR_FRACTION`
-   of |y_i| and :data:`SIGMA_FLOOR` (cm, or m for a trajectory), so that a figure that does not
-   vary over seeds cannot weigh without bound.
+   and N_i the seeds its mean is over (the prediction's own error). σ_i is at least
+   :data:`SIGMA_FLOOR_FRACTION` of |y_i| and :data:`SIGMA_FLOOR` (cm, or m for a trajectory),
+   so that a figure that does not vary over seeds cannot weigh without bound.
 2. **Screening** (identifiability, first kind). Each parameter alone is set to its lower and
    its upper bound, the others at u₀ (2p evaluations, run together). Its effect is the largest
    change of a predicted number in units of σ_i. A parameter whose effect is below
@@ -27,20 +31,24 @@ u ∈ [0, 1]^p (:mod:`calibration.parameters`) and y the target's numbers:
    its values rounded to six significant digits as the scenario file writes them.
 4. **Uncertainty from the objective's curvature**, as a sandwich (Gauss–Newton) estimate: J the
    Jacobian of m at the result by forward differences of step :data:`JACOBIAN_STEP` (towards the
-   interior, one batch of q evaluations), W the weights (1/σ_i², or 1/T for a trajectory),
-   G = (JᵀWJ)⁻¹JᵀW and Cov(u) = G·Σ·Gᵀ with Σ = Σ_meas + C/N: C the twin's seed-to-seed
-   covariance at the result (N seeds: the common seeds' own error) and Σ_meas the measurement's,
-   s_i²/n_i where the target gives a spread, else C/n (the rows of one vehicle, as correlated as
-   one seed's are; a trajectory: one run's). A parameter's σ in its own unit is σ_u·|dθ/du|.
-   The 95 % interval is ±t₀.₉₇₅(N − 1)·σ_u mapped through the scale (:func:`interval_factor`:
-   σ rests on a covariance over N seeds). The correlation matrix is Cov(u)'s. σ_u also holds the optimiser's resolution, its last
-   step size taken as a uniform error (:func:`resolution_u`).
+   interior, one batch of q evaluations; each difference over the seeds finished at both
+   points, so that a seed's run stopping at one and not the other does not count as the
+   parameters' effect), W the weights (1/σ_i², or 1/T for a trajectory), G = (JᵀWJ)⁻¹JᵀW and
+   Cov(u) = G·Σ·Gᵀ with Σ = Σ_meas + Σ_seeds. Σ_seeds is the covariance of the twin's means
+   over its N seeds at the result (c_ij·N_ij/(N_i·N_j), N_ij the seeds finished in both: the
+   common seeds' own error); Σ_meas the target's means', ρ_ij·s_i·s_j·min(n_i, n_j)/(n_i·n_j),
+   with s_i as in 1 and ρ the twin's correlation of one seed's figures (the rows of one
+   vehicle, or of the same vehicles, are as correlated as one seed's are; a trajectory: one
+   run's). A parameter's σ in its own unit is σ_u·|dθ/du|. The 95 % interval is
+   ±t₀.₉₇₅(N − 1)·σ_u mapped through the scale (:func:`interval_factor`: σ rests on a
+   covariance over N seeds). The correlation matrix is Cov(u)'s. σ_u also holds the
+   optimiser's resolution, its last step size taken as a uniform error (:func:`resolution_u`).
 5. **Identifiability, second kind**: two parameters with |correlation| above
    ``max_correlation`` trade off (the target fixes a combination of them, not each); a
    parameter whose σ_u is above :data:`POORLY_DETERMINED_SIGMA_U` is hardly determined. Both are
    warned of, with the numbers.
 6. **Validation** on held-out targets: the prediction at the result, with its uncertainty
-   σ_pred² = (J_v·Cov(u)·J_vᵀ)_ii + c_ii/N from the same kind of Jacobian on the held-out
+   σ_pred² = (J_v·Cov(u)·J_vᵀ)_ii + (Σ_seeds)_ii from the same kind of Jacobian on the held-out
    target, against the measured number and its own σ (as in 1), z = (m − y)/√(σ_pred² + σ_y²).
 
 Every evaluation is recorded (phase, values, objective) for the objective's history.
@@ -88,6 +96,8 @@ POORLY_DETERMINED_SIGMA_U = 0.25
 #: (in the target's unit: cm for a table, m for a trajectory).
 SIGMA_FLOOR_FRACTION = 0.01
 SIGMA_FLOOR = {"cm": 0.01, "m": 0.001}
+#: Below this p of Fisher's exact test the twin's runs and the target's stop differently often.
+STOPPED_P_VALUE = 0.05
 
 
 @dataclass(frozen=True)
@@ -185,6 +195,8 @@ class Validation:
     source: str
     comparison: Comparison
     summary: dict[str, float]
+    #: Runs that stopped, row by row, the target's against the twin's (:func:`stopped_rows`).
+    stopped: list[dict[str, Any]] = field(default_factory=list)
 
 
 @dataclass
@@ -203,6 +215,8 @@ class CalibrationResult:
     warnings: list[str]
     history: list[dict[str, Any]]
     optimiser: dict[str, Any]
+    #: Runs at the result that stopped, row by row, the target's against the twin's.
+    stopped: list[dict[str, Any]] = field(default_factory=list)
     validations: list[Validation] = field(default_factory=list)
 
     def values(self) -> dict[str, float]:
@@ -242,24 +256,56 @@ def objective_kind(problem: Problem) -> str:
     return "chi2" if isinstance(problem.target, TableTarget) else "rms_position_error_cm"
 
 
-def observation_sigma(obs: Observations, prediction: Prediction, seeds: int) -> FloatArray:
+def observation_sigma(obs: Observations, prediction: Prediction) -> FloatArray:
     """σ_i of each observation (see the module's docstring, 1)."""
     variance = prediction.sd**2
     one_run = np.where(np.isnan(obs.given_sd), variance, obs.given_sd**2)
-    sigma = np.sqrt(one_run / obs.runs + variance / seeds)
+    sigma = np.sqrt(one_run / obs.runs + np.diag(prediction.mean_covariance))
     floor = np.maximum(SIGMA_FLOOR_FRACTION * np.abs(obs.measured), SIGMA_FLOOR[obs.unit])
     return np.asarray(np.maximum(sigma, floor), dtype=float)
 
 
 def measurement_covariance(obs: Observations, prediction: Prediction) -> FloatArray:
-    """Σ_meas: the target's spreads where it gives them, else the twin's seed covariance."""
-    covariance = prediction.covariance / obs.runs[:, None] ** 0.5 / obs.runs[None, :] ** 0.5
-    given = ~np.isnan(obs.given_sd)
-    covariance[given, :] = 0.0
-    covariance[:, given] = 0.0
-    index = np.flatnonzero(given)
-    covariance[index, index] = obs.given_sd[index] ** 2 / obs.runs[index]
-    return np.asarray(covariance, dtype=float)
+    """Σ_meas, the covariance of the target's means: each number's spread of one run (the
+    target's where it gives one, else the twin's), correlated as the twin's figures of one seed
+    are (the rows of one vehicle, or of the same vehicles), over the runs the means are of:
+    Σ_ij = ρ_ij·s_i·s_j·min(n_i, n_j)/(n_i·n_j), the runs of the smaller count being among the
+    other's."""
+    twin_sd = prediction.sd
+    sd = np.where(np.isnan(obs.given_sd), twin_sd, obs.given_sd)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        correlation = prediction.covariance / np.outer(twin_sd, twin_sd)
+    correlation = np.where(np.isfinite(correlation), np.clip(correlation, -1.0, 1.0), 0.0)
+    np.fill_diagonal(correlation, 1.0)
+    runs = obs.runs
+    shared = np.minimum.outer(runs, runs) / np.outer(runs, runs)
+    return np.asarray(correlation * np.outer(sd, sd) * shared, dtype=float)
+
+
+def stopped_rows(problem: Problem, prediction: Prediction) -> list[dict[str, Any]]:
+    """A table's runs that stopped before the end of their lap or path, row by row: the
+    target's (``stopped`` of ``runs``) against the twin's at the same parameters (of its N
+    seeds), with the two-sided p of Fisher's exact test that both stop alike (1 where neither
+    stops). Empty for a trajectory."""
+    target = problem.target
+    if not isinstance(target, TableTarget):
+        return []
+    seeds = len(problem.seeds)
+    rows = []
+    for row, predicted in zip(target.rows, prediction.stopped_per_row, strict=True):
+        table = [[row.stopped, row.runs - row.stopped], [predicted, seeds - predicted]]
+        p_value = 1.0 if row.stopped + predicted == 0 else float(stats.fisher_exact(table)[1])
+        rows.append(
+            {
+                "label": f"{row.path} {row.mode}",
+                "runs": row.runs,
+                "stopped": row.stopped,
+                "seeds": seeds,
+                "predicted_stopped": predicted,
+                "p_value": p_value,
+            }
+        )
+    return rows
 
 
 class Calibrator:
@@ -367,7 +413,7 @@ class Calibrator:
         start_prediction, *screen = self.evaluate(points[:1], "start") + self.evaluate(
             points[1:], "screen"
         )
-        sigma = observation_sigma(obs, start_prediction, n_seeds)
+        sigma = observation_sigma(obs, start_prediction)
         if isinstance(problem.target, TableTarget):
             self._weights = 1.0 / sigma**2
         for entry, prediction in zip(self.history, [start_prediction, *screen], strict=True):
@@ -420,11 +466,11 @@ class Calibrator:
             if entry["values"] == fitted_values:
                 entry["phase"] = "fitted"
         fitted_objective = self.objective(fitted_prediction)
-        self._incomplete_warning(fitted_prediction, problem, "the fit")
+        stopped = self._stopped(fitted_prediction, problem, "the fit")
 
         jacobian = np.zeros((obs.measured.size, len(identified)))
         for column, (j, prediction) in enumerate(zip(identified, shifted, strict=True)):
-            jacobian[:, column] = (prediction.mean - fitted_prediction.mean) / steps[j]
+            jacobian[:, column] = fitted_prediction.paired_difference(prediction) / steps[j]
         covariance_u, correlation = self._uncertainty(jacobian, fitted_prediction)
         if identified and n_seeds < len(identified) + 2:
             self.warnings.append(
@@ -485,6 +531,7 @@ class Calibrator:
             warnings=self.warnings,
             history=self.history,
             optimiser=optimiser,
+            stopped=stopped,
         )
         for validation in self.validations:
             result.validations.append(
@@ -537,7 +584,9 @@ class Calibrator:
                 point[j] += step
                 points.append(point)
             at, *shifted = self.evaluate(points, "fit")
-            columns = [(p.mean - at.mean) / step for p, step in zip(shifted, steps, strict=True)]
+            columns = [
+                at.paired_difference(p) / step for p, step in zip(shifted, steps, strict=True)
+            ]
             return np.asarray(root_weights[:, None] * np.stack(columns, axis=1), dtype=float)
 
         v0 = u0[identified]
@@ -619,7 +668,7 @@ class Calibrator:
         weighted = jacobian * weights[:, None]
         curvature = jacobian.T @ weighted
         gain = np.linalg.pinv(curvature) @ weighted.T
-        noise = measurement_covariance(obs, prediction) + prediction.covariance / len(problem.seeds)
+        noise = measurement_covariance(obs, prediction) + prediction.mean_covariance
         covariance = gain @ noise @ gain.T
         sd = np.sqrt(np.clip(np.diag(covariance), 0.0, None))
         with np.errstate(invalid="ignore", divide="ignore"):
@@ -636,7 +685,7 @@ class Calibrator:
     def _prediction_sigma(
         self, jacobian: FloatArray, covariance_u: FloatArray | None, prediction: Prediction
     ) -> FloatArray:
-        variance = prediction.sd**2 / len(self.problem.seeds)
+        variance = np.diag(prediction.mean_covariance)
         if covariance_u is not None and jacobian.shape[1]:
             variance = variance + np.einsum("ij,jk,ik->i", jacobian, covariance_u, jacobian)
         return np.asarray(np.sqrt(np.clip(variance, 0.0, None)), dtype=float)
@@ -675,15 +724,33 @@ class Calibrator:
                     f"{result.effect_sigma:.2f} σ): its uncertainty is not known"
                 )
 
-    def _incomplete_warning(self, prediction: Prediction, problem: Problem, what: str) -> None:
-        """Say so when runs at the result did not finish their lap or path."""
+    def _stopped(self, prediction: Prediction, problem: Problem, what: str) -> list[dict[str, Any]]:
+        """The runs at the result that did not finish, row by row against the target's; warned
+        of when any did, and when the twin's and the target's differ (Fisher p < 0.05)."""
+        rows = stopped_rows(problem, prediction)
         if prediction.incomplete:
             runs = prediction.per_seed.shape[0] * prediction.per_seed.shape[1] // 2
             self.warnings.append(
                 f"{prediction.incomplete} of {runs} runs of {what} at the result did not finish "
                 "their lap or path in time (the vehicle lost its line and stopped, or stalled): "
-                "their figures are those of a vehicle that stopped, not of a lap"
+                "their figures are left out of their rows' means, as a table's are of the runs "
+                "that finished"
+                + (
+                    f"; {prediction.all_incomplete} predicted numbers have no finished run and "
+                    "are those of vehicles that stopped"
+                    if prediction.all_incomplete
+                    else ""
+                )
             )
+        for row in rows:
+            if row["p_value"] < STOPPED_P_VALUE:
+                self.warnings.append(
+                    f"{row['label']} ({what}): {row['predicted_stopped']} of the twin's "
+                    f"{row['seeds']} runs stop before the end, {row['stopped']} of the target's "
+                    f"{row['runs']} (Fisher p = {row['p_value']:.2g}): the fitted twin does not "
+                    "and the vehicle do not lose their line alike"
+                )
+        return rows
 
     def _validate(
         self,
@@ -707,9 +774,9 @@ class Calibrator:
         jacobian = np.zeros((problem.observations.measured.size, len(identified)))
         for column, (j, prediction) in enumerate(zip(identified, shifted_predictions, strict=True)):
             du = params[j].unit(points[column + 1][j]) - params[j].unit(values[j])
-            jacobian[:, column] = (prediction.mean - fitted.mean) / (du if du else steps[j])
+            jacobian[:, column] = fitted.paired_difference(prediction) / (du if du else steps[j])
         obs = problem.observations
-        variance = fitted.sd**2 / len(problem.seeds)
+        variance = np.diag(fitted.mean_covariance)
         if covariance_u is not None and jacobian.shape[1]:
             variance = variance + np.einsum("ij,jk,ik->i", jacobian, covariance_u, jacobian)
         comparison = Comparison(
@@ -719,7 +786,7 @@ class Calibrator:
             sigma_measured=np.sqrt(np.diag(measurement_covariance(obs, fitted))),
             sigma_predicted=np.sqrt(np.clip(variance, 0.0, None)),
         )
-        self._incomplete_warning(fitted, problem, f"the validation on {source}")
+        stopped = self._stopped(fitted, problem, f"the validation on {source}")
         residual = comparison.residual
         summary = {
             "incomplete_runs": float(fitted.incomplete),
@@ -730,4 +797,4 @@ class Calibrator:
             ),
             "within_2_sigma": float(np.mean(np.abs(comparison.z) <= 2.0)),
         }
-        return Validation(source=source, comparison=comparison, summary=summary)
+        return Validation(source=source, comparison=comparison, summary=summary, stopped=stopped)

@@ -155,6 +155,30 @@ def correlation_table(result: CalibrationResult) -> str:
     return markdown_table(["", *[f"`{n}`" for n in names]], rows)
 
 
+def stopped_section(rows: Sequence[Mapping[str, Any]]) -> list[str]:
+    """The runs that stopped before the end of their lap or path, the target's and the
+    twin's, row by row (their figures are left out of the means on both sides)."""
+    return [
+        "Runs that stopped before the end of their lap or path (the vehicle lost its line and "
+        "stopped with the alarm raised, or stalled); the figures above are of the runs that "
+        "finished, on both sides:",
+        "",
+        markdown_table(
+            ["row", "target: stopped of runs", "twin: stopped of seeds", "Fisher p"],
+            [
+                [
+                    str(r["label"]),
+                    f"{r['stopped']} of {r['runs']}",
+                    f"{r['predicted_stopped']} of {r['seeds']}",
+                    f"{r['p_value']:.2g}",
+                ]
+                for r in rows
+            ],
+        ),
+        "",
+    ]
+
+
 def to_json(result: CalibrationResult, meta: Mapping[str, Any]) -> dict[str, Any]:
     problem = result.problem
     data: dict[str, Any] = {
@@ -166,8 +190,10 @@ def to_json(result: CalibrationResult, meta: Mapping[str, Any]) -> dict[str, Any
         "optimiser": result.optimiser,
         "uncertainty_method": (
             "curvature: sandwich (Gauss-Newton) estimate from a forward-difference Jacobian at "
-            "the result; residual covariance = the target's spreads (else the twin's "
-            "seed-to-seed covariance, one run) + the twin's seed covariance / seeds"
+            "the result (paired over the seeds finished at both points); residual covariance "
+            "= the target's means' (its spreads, else the twin's, correlated as the twin's "
+            "figures of one seed are, over the runs that finished) + the twin's means' over "
+            "its seeds; the optimiser's last step added as a uniform error"
         ),
         "objective": {
             "kind": result.objective_kind,
@@ -182,10 +208,16 @@ def to_json(result: CalibrationResult, meta: Mapping[str, Any]) -> dict[str, Any
         },
         "covariance_scaled": None if result.covariance_u is None else result.covariance_u.tolist(),
         "residuals": result.comparison.rows(),
+        "stopped": result.stopped,
         "warnings": list(result.warnings),
         "history": result.history,
         "validation": [
-            {"source": v.source, "summary": v.summary, "rows": v.comparison.rows()}
+            {
+                "source": v.source,
+                "summary": v.summary,
+                "rows": v.comparison.rows(),
+                "stopped": v.stopped,
+            }
             for v in result.validations
         ],
     }
@@ -242,8 +274,9 @@ def report(result: CalibrationResult, meta: Mapping[str, Any], figure_names: Seq
         "parameter's scale) come from the "
         "objective's curvature: a sandwich estimate from the Jacobian at the result, with the "
         "residuals' covariance from the target's spreads (or, where it gives none, the twin's "
-        "own seed-to-seed spread: a measured run varies as the twin's runs do) and the common "
-        "seeds' own error. The effect is the largest change of a predicted number, in σ, when "
+        "own seed-to-seed spread: a measured run varies as the twin's runs do), correlated as "
+        "the twin's figures of one seed are, and the common seeds' own error; the optimiser's "
+        "last step is added as a uniform error. The effect is the largest change of a predicted number, in σ, when "
         "the parameter alone goes from one bound to the other.",
         "",
         markdown_table(PARAMETER_HEADER, parameter_rows(result)),
@@ -266,6 +299,8 @@ def report(result: CalibrationResult, meta: Mapping[str, Any], figure_names: Seq
             f"(the first {limit} of {obs.measured.size}; all of them are in calibration.json)",
             "",
         ]
+    if result.stopped:
+        lines += stopped_section(result.stopped)
     lines += [
         "σ of a measured number: its spread over runs / √runs where the target gives one, else "
         "the twin's seed-to-seed spread (one run); σ of a prediction: the fitted parameters' "
@@ -288,5 +323,7 @@ def report(result: CalibrationResult, meta: Mapping[str, Any], figure_names: Seq
             ),
             "",
         ]
+        if validation.stopped:
+            lines += stopped_section(validation.stopped)
     lines += [f"![{name}]({name})" for name in figure_names]
     return "\n".join(lines)

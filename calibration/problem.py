@@ -10,6 +10,16 @@ profile's defaults lie beneath it as in a scenario file). Then:
 - a **trajectory** target runs the base scenario's own path and mode and predicts, per seed,
   the true x and y at the log's times in m (:func:`calibration.runs.trajectory_run`).
 
+**Runs that stop.** A vehicle that loses its line stops with the alarm raised before its lap
+ends (the twin's improved mode does when its navigation's assumptions are far from the vehicle:
+a track width off by more than the encoders' turn error it assumes, nails placed centimetres
+off on the curve); its figures are those of part of a lap. A measured table's figures are of
+the runs that finished, with the runs that stopped counted beside them (``stopped``), and the
+prediction is taken alike: each row's statistics over the seeds whose run finished
+(:class:`Prediction`), the runs that stopped counted per row and compared with the table's
+(:func:`calibration.fit.stopped_rows`). Mixing a stopped run's figure into a mean would make
+the objective jump by the whole figure (tens of cm over N) as one seed stops or not.
+
 **Common random numbers.** Every θ is run on the same seeds, so a seed's vehicle (its gyro's
 bias, its wheels, its nails) is the same at every θ and the difference between two θ's
 predictions is the parameters' effect, not the seeds'. The prediction is the mean over seeds,
@@ -44,29 +54,102 @@ ROW_FIELDS = ("path", "mode")
 
 @dataclass(frozen=True)
 class Prediction:
-    """What the twin predicts at one parameter vector: per seed and over seeds."""
+    """What the twin predicts at one parameter vector: per seed and over seeds.
+
+    ``per_seed`` holds every run's figures (seeds × observations); ``completed`` says which
+    runs finished their lap or path (a table's row: the vehicle did not stop with the alarm
+    raised, or stall). A stopped vehicle's figures are those of a part of a lap, not of a lap,
+    so the statistics over seeds are over the completed runs of each observation, as a measured
+    table's are (:class:`~calibration.targets.TableRow`): the mean, the covariance of one seed's
+    figures (over the seeds completed in both observations) and the covariance of the mean. An
+    observation none of whose runs completed falls back to all its runs (and is warned of).
+    """
 
     per_seed: FloatArray
-    incomplete: int = 0
+    completed: npt.NDArray[np.bool_] | None = None
+
+    @property
+    def used(self) -> npt.NDArray[np.bool_]:
+        """The runs the statistics are over: the completed ones, or all of an observation none
+        of whose runs completed."""
+        if self.completed is None:
+            return np.ones(self.per_seed.shape, dtype=bool)
+        used = self.completed.copy()
+        used[:, ~used.any(axis=0)] = True
+        return used
+
+    @property
+    def incomplete(self) -> int:
+        """Runs that did not finish (a table's row has two observations per run)."""
+        if self.completed is None:
+            return 0
+        return int((~self.completed[:, ::2]).sum())
+
+    @property
+    def stopped_per_row(self) -> tuple[int, ...]:
+        """A table's runs that did not finish, row by row."""
+        if self.completed is None:
+            return (0,) * (self.per_seed.shape[1] // 2)
+        return tuple(int(n) for n in (~self.completed[:, ::2]).sum(axis=0))
+
+    @property
+    def all_incomplete(self) -> int:
+        """Observations none of whose runs finished (their statistics are over all runs)."""
+        if self.completed is None:
+            return 0
+        return int((~self.completed.any(axis=0)).sum())
+
+    @property
+    def counts(self) -> FloatArray:
+        """Runs each observation's statistics are over."""
+        return np.asarray(self.used.sum(axis=0), dtype=float)
 
     @property
     def mean(self) -> FloatArray:
-        return np.asarray(self.per_seed.mean(axis=0), dtype=float)
+        used = self.used
+        total = np.where(used, self.per_seed, 0.0).sum(axis=0)
+        return np.asarray(total / used.sum(axis=0), dtype=float)
 
     @property
     def covariance(self) -> FloatArray:
-        """The covariance of one seed's figures over the seeds (observations × observations)."""
+        """The covariance of one seed's figures over the seeds (observations × observations),
+        each pair over the seeds used in both."""
+        used = self.used.astype(float)
+        n = self.per_seed.shape[1]
         if self.per_seed.shape[0] < 2:
-            n = self.per_seed.shape[1]
             return np.zeros((n, n))
-        return np.atleast_2d(np.cov(self.per_seed, rowvar=False, ddof=1))
+        centred = np.where(self.used, self.per_seed - self.mean, 0.0)
+        both = used.T @ used
+        products = centred.T @ centred
+        with np.errstate(invalid="ignore", divide="ignore"):
+            covariance = np.where(both >= 2, products / np.maximum(both - 1, 1), 0.0)
+        return np.asarray(covariance, dtype=float)
+
+    @property
+    def mean_covariance(self) -> FloatArray:
+        """The covariance of the means over the seeds: c_ij·n_ij/(n_i·n_j), n_ij the seeds used
+        in both (c/N when every run completed)."""
+        used = self.used.astype(float)
+        both = used.T @ used
+        counts = self.counts
+        return np.asarray(self.covariance * both / np.outer(counts, counts), dtype=float)
 
     @property
     def sd(self) -> FloatArray:
         """One seed's standard deviation per observation."""
-        if self.per_seed.shape[0] < 2:
-            return np.zeros(self.per_seed.shape[1])
-        return np.asarray(self.per_seed.std(axis=0, ddof=1), dtype=float)
+        return np.asarray(np.sqrt(np.clip(np.diag(self.covariance), 0.0, None)), dtype=float)
+
+    def paired_difference(self, other: "Prediction") -> FloatArray:
+        """The mean change from ``self`` to ``other`` over the seeds used at both (common random
+        numbers: the same vehicles' change, not a change of which vehicles are counted); the
+        difference of the means where no seed is used at both."""
+        both = self.used & other.used
+        change = np.where(both, other.per_seed - self.per_seed, 0.0).sum(axis=0)
+        count = both.sum(axis=0)
+        fallback = other.mean - self.mean
+        with np.errstate(invalid="ignore", divide="ignore"):
+            paired = change / count
+        return np.asarray(np.where(count > 0, paired, fallback), dtype=float)
 
 
 @dataclass(frozen=True)
@@ -77,7 +160,7 @@ class Observations:
     measured: FloatArray
     #: One run's spread per observation where the target gives it, NaN where not.
     given_sd: FloatArray
-    #: How many runs each measured number is the mean of.
+    #: How many runs each measured number is the mean of (a table's row: those that finished).
     runs: FloatArray
     unit: str
 
@@ -146,13 +229,16 @@ class Problem:
         target = self.target
         if isinstance(target, TableTarget):
             columns = []
-            incomplete = 0
+            completed = []
             for index in range(len(target.rows)):
                 runs: Sequence[RunResult] = results[index * n : (index + 1) * n]
                 columns.append([100.0 * float(r.figures["mean_abs_x_dev_m"]) for r in runs])
                 columns.append([100.0 * float(r.figures["mean_abs_y_dev_m"]) for r in runs])
-                incomplete += sum(not bool(r.figures["completed"]) for r in runs)
-            return Prediction(np.asarray(columns, dtype=float).T, incomplete)
+                finished = [bool(r.figures["completed"]) for r in runs]
+                completed += [finished, finished]
+            return Prediction(
+                np.asarray(columns, dtype=float).T, np.asarray(completed, dtype=bool).T
+            )
         rows = [np.concatenate([r["x_m"], r["y_m"]]) for r in results]
         return Prediction(np.asarray(rows, dtype=float))
 
@@ -188,7 +274,7 @@ def observations_of(target: Target) -> Observations:
                 labels.append(f"{row.path} {row.mode} {axis}")
                 measured.append(value)
                 sds.append(np.nan if sd is None else sd)
-                runs.append(float(row.runs))
+                runs.append(float(row.runs - row.stopped))
         return Observations(
             tuple(labels),
             np.asarray(measured, dtype=float),

@@ -5,7 +5,9 @@ These helpers write the target files such a hidden twin would have measured, on 
 own (other vehicles than the fit's seeds, as a real vehicle is):
 
 - :func:`table` a Table-3-like CSV: per row the mean over the hidden twin's seeds of the row's
-  mean x and y deviation, their spread over those seeds and ``runs`` = the number of seeds;
+  mean x and y deviation, their spread over those seeds, ``runs`` = the number of seeds and
+  ``stopped`` = how many of them stopped before the end of their lap or path (the mean and
+  the spread are over the others, as a measured table's would be);
 - :func:`trajectory` a logged trajectory CSV of one hidden run, true pose at the given times.
 
 Used by the tests and the benchmark; the values are the twin's, computed as a fit computes
@@ -70,7 +72,9 @@ def table(
     n = len(seeds)
     out = []
     for index, (path_name, mode) in enumerate(rows):
-        runs = results[index * n : (index + 1) * n]
+        runs = [r for r in results[index * n : (index + 1) * n] if r.figures["completed"]]
+        if not runs:
+            raise ValueError(f"every run of the hidden twin on {path_name} {mode} stopped")
         x = np.asarray([100.0 * float(r.figures["mean_abs_x_dev_m"]) for r in runs])
         y = np.asarray([100.0 * float(r.figures["mean_abs_y_dev_m"]) for r in runs])
         row: dict[str, Any] = {
@@ -79,10 +83,12 @@ def table(
             "x_cm": round(float(x.mean()), 5),
             "y_cm": round(float(y.mean()), 5),
         }
-        if spread and n > 1:
+        if spread and len(runs) > 1:
             row["x_sd_cm"] = round(float(x.std(ddof=1)), 5)
             row["y_sd_cm"] = round(float(y.std(ddof=1)), 5)
+        if (spread and n > 1) or len(runs) < n:
             row["runs"] = n
+            row["stopped"] = n - len(runs)
         out.append(row)
     file.parent.mkdir(parents=True, exist_ok=True)
     if paths or any(p not in PRESET_PATHS for p, _ in rows):
@@ -95,7 +101,7 @@ def table(
         }
         file.write_text(yaml.safe_dump(document, sort_keys=False), encoding="utf-8")
     else:
-        columns = ["path", "mode", "x_cm", "y_cm", "x_sd_cm", "y_sd_cm", "runs"]
+        columns = ["path", "mode", "x_cm", "y_cm", "x_sd_cm", "y_sd_cm", "runs", "stopped"]
         lines = [",".join(columns)]
         lines += [",".join(str(row.get(c, "")) for c in columns) for row in out]
         file.write_text("\n".join(lines) + "\n", encoding="utf-8")

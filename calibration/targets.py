@@ -5,11 +5,14 @@ Two kinds of target, read by :func:`load_target`:
 **A table** like the paper's Table 3: one row per run of the vehicle, its path, its mode and
 the mean x and y deviation from the planned path in cm (the twin's Table 3 metric, PAPER.md:
 the mean over samples of |x − x_ref| and |y − y_ref| against the nearest path point), with,
-optionally, their spread (the standard deviation of one run's figure, ``x_sd_cm``/``y_sd_cm``)
-and how many runs the mean is over (``runs``, 1 by default). As CSV::
+optionally, their spread (the standard deviation of one run's figure, ``x_sd_cm``/``y_sd_cm``),
+how many runs were made (``runs``, 1 by default) and how many of them stopped before the end of
+their lap or path (``stopped``, 0 by default: the vehicle lost its line and stopped with the
+alarm raised). The figures are those of the runs that finished, ``runs − stopped`` of them. As
+CSV::
 
-    path,mode,x_cm,y_cm,x_sd_cm,y_sd_cm,runs
-    trapezoid,conventional,3.2,3.8,,,1
+    path,mode,x_cm,y_cm,x_sd_cm,y_sd_cm,runs,stopped
+    trapezoid,conventional,3.2,3.8,,,1,0
 
 or JSON/YAML, a list of such rows or a mapping with ``rows`` and, optionally, ``name`` and
 ``paths``: paths of the vehicle's own (``{name: {waypoints: [[x, y], …], closed: true}}``)
@@ -52,7 +55,7 @@ FloatArray = npt.NDArray[np.float64]
 PRESET_PATHS = ("trapezoid", "curve")
 MODES = ("improved", "conventional")
 #: The columns of a table (the first four are required).
-TABLE_COLUMNS = ("path", "mode", "x_cm", "y_cm", "x_sd_cm", "y_sd_cm", "runs")
+TABLE_COLUMNS = ("path", "mode", "x_cm", "y_cm", "x_sd_cm", "y_sd_cm", "runs", "stopped")
 TRAJECTORY_COLUMNS = ("t_s", "x_m", "y_m", "yaw_rad")
 #: Largest table, rows; largest trajectory file, rows; largest file, bytes.
 MAX_ROWS = 1000
@@ -80,6 +83,9 @@ class TableRow:
     x_sd_cm: float | None = None
     y_sd_cm: float | None = None
     runs: int = 1
+    #: Of ``runs``, how many stopped before the end of their lap or path (the figures are over
+    #: the others).
+    stopped: int = 0
     where: str = ""
 
 
@@ -112,6 +118,7 @@ class TableTarget:
                     "x_sd_cm": r.x_sd_cm,
                     "y_sd_cm": r.y_sd_cm,
                     "runs": r.runs,
+                    "stopped": r.stopped,
                 }
                 for r in self.rows
             ],
@@ -406,6 +413,15 @@ def _row(
         if runs_value != int(runs_value) or not 1 <= runs_value <= 1_000_000:
             raise TargetError(f"{at('runs')}: a whole number ≥ 1 is needed")
         runs = int(runs_value)
+    stopped_value = _number(values.get("stopped", ""), at("stopped"), allow_blank=True)
+    stopped = 0
+    if stopped_value is not None:
+        if stopped_value != int(stopped_value) or not 0 <= stopped_value < runs:
+            raise TargetError(
+                f"{at('stopped')}: a whole number from 0 to runs − 1 is needed (the figures are "
+                "of the runs that finished: at least one must have)"
+            )
+        stopped = int(stopped_value)
     x_cm, y_cm = numbers["x_cm"], numbers["y_cm"]
     assert x_cm is not None and y_cm is not None
     return TableRow(
@@ -416,6 +432,7 @@ def _row(
         x_sd_cm=numbers["x_sd_cm"],
         y_sd_cm=numbers["y_sd_cm"],
         runs=runs,
+        stopped=stopped,
         where=where,
     )
 
