@@ -56,6 +56,21 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=None)
     parser.add_argument("--max-evaluations", type=int, default=40)
     parser.add_argument(
+        "--first-seed",
+        type=int,
+        default=0,
+        help="the fit's first seed (another value: other vehicles, for a refit on an "
+        "independent seed set)",
+    )
+    parser.add_argument(
+        "--target-seeds",
+        type=int,
+        nargs=2,
+        metavar=("FIRST", "COUNT"),
+        default=(TARGET_SEEDS[0], len(TARGET_SEEDS)),
+        help="the hidden twin's seeds (default 1000 10)",
+    )
+    parser.add_argument(
         "--resume",
         action="store_true",
         help="go on from the runs already in OUT/fit/runs (the wall time then covers only the "
@@ -65,6 +80,7 @@ def main() -> None:
     out = args.out or Path(tempfile.mkdtemp(prefix="bench-calibration-"))
     out.mkdir(parents=True, exist_ok=True)
     target = out / "table3_hidden.csv"
+    target_seeds = tuple(range(args.target_seeds[0], args.target_seeds[0] + args.target_seeds[1]))
 
     def build(tree: Mapping[str, Any]) -> TwinConfig:
         return build_config(tree, "bench")
@@ -76,7 +92,7 @@ def main() -> None:
             {},
             {name: value for name, (value, _) in HIDDEN.items()},
             ROWS,
-            TARGET_SEEDS,
+            target_seeds,
             build,
             runner,
         )
@@ -89,6 +105,8 @@ def main() -> None:
         str(target),
         "--seeds",
         str(args.seeds),
+        "--first-seed",
+        str(args.first_seed),
         "--jobs",
         str(args.jobs),
         "--out",
@@ -112,11 +130,13 @@ def main() -> None:
     cpu_s = (cpu_after.ru_utime - cpu_before.ru_utime) + (cpu_after.ru_stime - cpu_before.ru_stime)
     data = json.loads((out / "fit" / "calibration.json").read_text(encoding="utf-8"))
     print(
-        f"target: {len(ROWS)} rows of the hidden twin over {len(TARGET_SEEDS)} seeds, "
-        f"{target_s:.0f} s"
+        f"target: {len(ROWS)} rows of the hidden twin over {len(target_seeds)} seeds "
+        f"({target_seeds[0]}–{target_seeds[-1]}), {target_s:.0f} s; runs stopped: "
+        + ", ".join(f"{r['label']} {r['stopped']} of {r['runs']}" for r in data["stopped"])
     )
     print(
-        f"calibration: 3 parameters, {args.seeds} seeds per evaluation, "
+        f"calibration: 3 parameters, {args.seeds} seeds per evaluation "
+        f"({args.first_seed}–{args.first_seed + args.seeds - 1}), "
         f"{len(data['history'])} evaluations ({data['optimiser'].get('evaluations', 0)} of "
         f"the optimiser), wall time {wall_s:.0f} s = {wall_s / 60:.1f} min "
         f"(target ≤ 10 min); load average {load_before[0]:.1f} before, {load_after[0]:.1f} after"
@@ -144,6 +164,12 @@ def main() -> None:
             f"{entry['name']:34} {hidden:9.4g} {entry['value']:9.4g} {sigma_text} "
             f"{error:+9.3g} {ratio}"
         )
+    print(
+        "runs at the result stopped: "
+        + ", ".join(
+            f"{r['label']} {r['predicted_stopped']} of {r['seeds']}" for r in data["stopped"]
+        )
+    )
     for warning in data["warnings"]:
         print(f"warning: {warning}")
     print(f"files in {out}")

@@ -10,6 +10,7 @@ import pytest
 
 from calibration import cli
 from calibration.parameters import FitParameter, FitSpec, ParameterError, resolve
+from calibration.problem import observations_of
 from calibration.targets import (
     MAX_TRAJECTORY_POINTS,
     TableTarget,
@@ -44,7 +45,20 @@ def test_a_table_reads_from_csv_json_and_yaml(tmp_path: Path) -> None:
     as_yaml = load_target(_write(tmp_path, "t.yaml", yaml_text))
     assert isinstance(as_yaml, TableTarget)
     assert as_yaml.name == "hall 3" and as_yaml.path_config("loop").closed
-    assert as_yaml.rows[0].runs == 5
+    assert as_yaml.rows[0].runs == 5 and as_yaml.rows[0].stopped == 0
+
+
+def test_a_table_counts_the_runs_that_stopped_and_its_figures_are_of_the_others(
+    tmp_path: Path,
+) -> None:
+    text = "path,mode,x_cm,y_cm,x_sd_cm,y_sd_cm,runs,stopped\ntrapezoid,improved,0.4,0.6,0.2,0.3,10,1\n"
+    table = load_target(_write(tmp_path, "t.csv", text))
+    assert isinstance(table, TableTarget)
+    assert table.rows[0].runs == 10 and table.rows[0].stopped == 1
+    assert table.describe()["rows"][0]["stopped"] == 1
+    obs = observations_of(table)
+    # The means are over the 9 runs that finished.
+    assert obs.runs.tolist() == [9.0, 9.0]
 
 
 def test_a_long_log_is_thinned_evenly_and_extra_columns_are_allowed(tmp_path: Path) -> None:
@@ -80,6 +94,21 @@ def test_a_long_log_is_thinned_evenly_and_extra_columns_are_allowed(tmp_path: Pa
             "a.csv",
             "path,mode,x_cm,y_cm,runs\ntrapezoid,improved,1,2,1.5\n",
             "line 2: runs: a whole number",
+        ),
+        (
+            "a.csv",
+            "path,mode,x_cm,y_cm,runs,stopped\ntrapezoid,improved,1,2,3,3\n",
+            "line 2: stopped: a whole number from 0 to runs − 1",
+        ),
+        (
+            "a.csv",
+            "path,mode,x_cm,y_cm,stopped\ntrapezoid,improved,1,2,1\n",
+            "line 2: stopped: a whole number from 0 to runs − 1",
+        ),
+        (
+            "a.csv",
+            "path,mode,x_cm,y_cm,runs,stopped\ntrapezoid,improved,1,2,4,0.5\n",
+            "line 2: stopped: a whole number",
         ),
         (
             "a.csv",
