@@ -57,7 +57,13 @@ def objective_history(file: Path, result: CalibrationResult) -> str:
     index = [e["evaluation"] for e in entries]
     values = np.asarray([e["objective"] for e in entries], dtype=float)
     phases = [e["phase"] for e in entries]
-    colours = {"start": "k", "screen": "tab:grey", "fit": "tab:blue", "fitted": "tab:green"}
+    colours = {
+        "start": "k",
+        "screen": "tab:grey",
+        "fit": "tab:blue",
+        "fitted": "tab:green",
+        "scan": "tab:orange",
+    }
     for phase, colour in colours.items():
         picked = [i for i, p in enumerate(phases) if p == phase]
         if picked:
@@ -67,7 +73,11 @@ def objective_history(file: Path, result: CalibrationResult) -> str:
                 "o",
                 ms=4,
                 color=colour,
-                label={"screen": "screening (bounds)", "fit": "search"}.get(phase, phase),
+                label={
+                    "screen": "screening (bounds)",
+                    "fit": "search",
+                    "scan": "curvature check (±2σ)",
+                }.get(phase, phase),
             )
     search = [i for i, p in enumerate(phases) if p in ("start", "fit")]
     if search:

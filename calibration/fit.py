@@ -96,6 +96,14 @@ POORLY_DETERMINED_SIGMA_U = 0.25
 #: (in the target's unit: cm for a table, m for a trajectory).
 SIGMA_FLOOR_FRACTION = 0.01
 SIGMA_FLOOR = {"cm": 0.01, "m": 0.001}
+#: The curvature is checked this many σ from the result (:meth:`Calibrator._scan`), and a
+#: widening by more than this factor is warned of.
+SCAN_SIGMAS = 2.0
+SCAN_WARN_FACTOR = 1.5
+#: Leaving one seed out moves a parameter's Jacobian column by more than this (relative,
+#: weighted norm): its effect rests on few vehicles. Where every seed's figures move alike the
+#: column moves by about 1/(N − 1) (11 % for 10 seeds, 20 % for 6).
+ONE_SEED_LEVERAGE = 0.5
 #: Below this p of Fisher's exact test the twin's runs and the target's stop differently often.
 STOPPED_P_VALUE = 0.05
 
@@ -217,6 +225,8 @@ class CalibrationResult:
     optimiser: dict[str, Any]
     #: Runs at the result that stopped, row by row, the target's against the twin's.
     stopped: list[dict[str, Any]] = field(default_factory=list)
+    #: Cov(u)'s parts (scaled units): the target's means', the fit seeds' (linear, jackknife).
+    uncertainty_parts: dict[str, Any] = field(default_factory=dict)
     validations: list[Validation] = field(default_factory=list)
 
     def values(self) -> dict[str, float]:
@@ -327,9 +337,15 @@ class Calibrator:
         self.history: list[dict[str, Any]] = []
         self.warnings: list[str] = []
         self._weights: FloatArray | None = None
+        #: Cov(u)'s parts at the result: the target's means', the seeds' (linear, jackknife).
+        self.uncertainty_parts: dict[str, Any] = {}
+        #: The scan of the curvature at ±SCAN_SIGMAS·σ: parameter, value, objective, rises.
+        self.scan: list[dict[str, Any]] = []
+        #: Per seed left out (rows) and fitted parameter: how much the Jacobian's column moves.
+        self._leverage: FloatArray | None = None
         self._memo: dict[tuple[int, tuple[float, ...]], Prediction] = {}
         p = len(problem.parameters)
-        total = 1 + 2 * p + settings.max_evaluations + p + 1
+        total = 1 + 2 * p + settings.max_evaluations + p + 1 + 2 * p
         total += sum(1 + p for _ in self.validations)
         self._bar = tqdm.tqdm(
             total=total,
@@ -471,7 +487,15 @@ class Calibrator:
         jacobian = np.zeros((obs.measured.size, len(identified)))
         for column, (j, prediction) in enumerate(zip(identified, shifted, strict=True)):
             jacobian[:, column] = fitted_prediction.paired_difference(prediction) / steps[j]
-        covariance_u, correlation = self._uncertainty(jacobian, fitted_prediction)
+        covariance_u, correlation = self._uncertainty(
+            jacobian,
+            fitted_prediction,
+            shifted,
+            [steps[j] for j in identified],
+            u_hat[identified],
+        )
+        if covariance_u is not None:
+            covariance_u = self._scan(u_hat, identified, jacobian, covariance_u, fitted_objective)
         if identified and n_seeds < len(identified) + 2:
             self.warnings.append(
                 f"{n_seeds} seeds for {len(identified)} fitted "
@@ -532,6 +556,7 @@ class Calibrator:
             history=self.history,
             optimiser=optimiser,
             stopped=stopped,
+            uncertainty_parts={**self.uncertainty_parts, "scan": self.scan},
         )
         for validation in self.validations:
             result.validations.append(
@@ -652,7 +677,12 @@ class Calibrator:
         return np.asarray(best["u"], dtype=float), info
 
     def _uncertainty(
-        self, jacobian: FloatArray, prediction: Prediction
+        self,
+        jacobian: FloatArray,
+        prediction: Prediction,
+        shifted: Sequence[Prediction],
+        steps: Sequence[float],
+        u_hat: FloatArray,
     ) -> tuple[FloatArray | None, FloatArray | None]:
         """Cov(u) and the correlation matrix of the identified parameters (step 4)."""
         problem = self.problem
@@ -660,16 +690,23 @@ class Calibrator:
         q = jacobian.shape[1]
         if q == 0:
             return None, None
-        if isinstance(problem.target, TableTarget):
-            assert self._weights is not None
-            weights = self._weights
-        else:
-            weights = np.full(obs.measured.size, 2.0 / obs.measured.size)
+        weights = self._objective_weights()
         weighted = jacobian * weights[:, None]
         curvature = jacobian.T @ weighted
         gain = np.linalg.pinv(curvature) @ weighted.T
-        noise = measurement_covariance(obs, prediction) + prediction.mean_covariance
-        covariance = gain @ noise @ gain.T
+        target_part = gain @ measurement_covariance(obs, prediction) @ gain.T
+        linear_seeds = gain @ prediction.mean_covariance @ gain.T
+        jackknife = self._seed_jackknife(prediction, shifted, steps, u_hat, weights)
+        seeds_part = linear_seeds if jackknife is None else jackknife
+        covariance = target_part + seeds_part
+        self.uncertainty_parts = {
+            "target": target_part.tolist(),
+            "seeds_linear": linear_seeds.tolist(),
+            "seeds_jackknife": None if jackknife is None else jackknife.tolist(),
+            "jacobian_leverage_per_seed": None
+            if self._leverage is None
+            else self._leverage.tolist(),
+        }
         sd = np.sqrt(np.clip(np.diag(covariance), 0.0, None))
         with np.errstate(invalid="ignore", divide="ignore"):
             correlation = covariance / np.outer(sd, sd)
@@ -681,6 +718,140 @@ class Calibrator:
                 "(the curvature of the objective is singular there): see the correlations"
             )
         return np.asarray(covariance, dtype=float), np.asarray(correlation, dtype=float)
+
+    def _scan(
+        self,
+        u_hat: FloatArray,
+        identified: list[int],
+        jacobian: FloatArray,
+        covariance_u: FloatArray,
+        fitted_objective: float,
+    ) -> FloatArray:
+        """The curvature checked at the scale of the uncertainty (step 4b): each fitted
+        parameter alone at û ± :data:`SCAN_SIGMAS`·σ_u (2q evaluations, run together). The
+        Gauss–Newton model expects the objective to rise there by δ²·(JᵀWJ)_jj. The parabola
+        through the result and the two points curves ρ times as much (ρ the mean of the two
+        sides' rise over the expected one); where ρ < 1 (the objective is rough or flat beyond
+        the forward difference's 5 % step, as when a parameter acts through a few vehicles near
+        losing their line) σ_u is widened by 1/√ρ, to at most half the range (ρ ≤ 0: no
+        curvature at all); where ρ ≥ 1, σ_u is kept. A scan point below the result is warned
+        of. The covariance's rows and columns are scaled alike, so the correlations stay."""
+        weights = self._objective_weights()
+        curvature = np.einsum("ij,i,ij->j", jacobian, weights, jacobian)
+        sigma_u = np.sqrt(np.clip(np.diag(covariance_u), 0.0, None))
+        points: list[FloatArray] = []
+        sides: list[tuple[int, float]] = []
+        for k, j in enumerate(identified):
+            for sign in (-1.0, 1.0):
+                point = u_hat.copy()
+                point[j] = min(max(u_hat[j] + sign * SCAN_SIGMAS * sigma_u[k], 0.0), 1.0)
+                distance = abs(point[j] - u_hat[j])
+                if distance > 1e-9:
+                    points.append(point)
+                    sides.append((k, distance))
+        predictions = self.evaluate(points, "scan") if points else []
+        ratio_sums = np.zeros(len(identified))
+        ratio_counts = np.zeros(len(identified))
+        lower = [False] * len(identified)
+        self.scan = []
+        for (k, distance), point, prediction in zip(sides, points, predictions, strict=True):
+            rise = self.objective(prediction) - fitted_objective
+            expected = distance**2 * curvature[k]
+            if expected > 0.0:
+                ratio_sums[k] += rise / expected
+                ratio_counts[k] += 1
+            lower[k] = lower[k] or rise < 0.0
+            self.scan.append(
+                {
+                    "parameter": self.problem.parameters[identified[k]].name,
+                    "value": self.problem.parameters[identified[k]].value(
+                        float(point[identified[k]])
+                    ),
+                    "objective": display_objective(self.problem, self.objective(prediction)),
+                    "rise": rise,
+                    "expected_rise": expected,
+                }
+            )
+        factors = np.ones(len(identified))
+        for k, j in enumerate(identified):
+            name = self.problem.parameters[j].name
+            if lower[k]:
+                self.warnings.append(
+                    f"{name}: {SCAN_SIGMAS:g}σ from the result the objective is lower than at "
+                    "the result (the objective is rough, with other minima as deep, and the "
+                    "optimiser stopped in one of them): refit on other seeds, or with more"
+                )
+            if not ratio_counts[k] or sigma_u[k] <= 0.0:
+                continue
+            # The parabola through the result and the scan's points, against the model's.
+            ratio = ratio_sums[k] / ratio_counts[k]
+            if ratio >= 1.0:
+                continue
+            widest = 0.5 / sigma_u[k]
+            factors[k] = widest if ratio <= 0.0 else min(1.0 / math.sqrt(ratio), widest)
+            if factors[k] > SCAN_WARN_FACTOR:
+                self.warnings.append(
+                    f"{name}: over ±{SCAN_SIGMAS:g}σ the objective curves "
+                    f"{100 * max(ratio, 0.0):.0f} % as much as its curvature at the result "
+                    f"says (rough or flat beyond the Jacobian's step): σ is widened "
+                    f"×{factors[k]:.2g}"
+                )
+        return np.asarray(covariance_u * np.outer(factors, factors), dtype=float)
+
+    def _objective_weights(self) -> FloatArray:
+        obs = self.problem.observations
+        if isinstance(self.problem.target, TableTarget):
+            assert self._weights is not None
+            return self._weights
+        return np.full(obs.measured.size, 2.0 / obs.measured.size)
+
+    def _seed_jackknife(
+        self,
+        prediction: Prediction,
+        shifted: Sequence[Prediction],
+        steps: Sequence[float],
+        u_hat: FloatArray,
+        weights: FloatArray,
+    ) -> FloatArray | None:
+        """The fit seeds' share of Cov(u), by the jackknife over the seeds: with seed s left
+        out, the Gauss–Newton step from the result, Δ_s = (J_sᵀWJ_s)⁻¹J_sᵀW(y − m_s), m_s and
+        J_s the prediction and the Jacobian over the other seeds (from the runs already made;
+        the step kept within the bounds), and Cov = (N − 1)/N·Σ_s (Δ_s − Δ̄)(Δ_s − Δ̄)ᵀ. Where
+        the figures are linear in the parameters this is G·(C/N)·Gᵀ; where one seed's figures
+        turn sharply (a vehicle near losing its line), it is what leaving that vehicle out
+        does to the fit, which C/N at one point does not see. None below 3 seeds."""
+        n = prediction.per_seed.shape[0]
+        if n < 3:
+            return None
+        measured = self.problem.observations.measured
+
+        def without(p: Prediction, s: int) -> Prediction:
+            keep = np.arange(n) != s
+            return Prediction(p.per_seed[keep], None if p.completed is None else p.completed[keep])
+
+        full = np.stack(
+            [prediction.paired_difference(o) / h for o, h in zip(shifted, steps, strict=True)],
+            axis=1,
+        )
+        root = np.sqrt(weights)[:, None]
+        norm = np.linalg.norm(root * full, axis=0)
+        deltas = []
+        leverage = np.zeros((n, len(steps)))
+        for s in range(n):
+            at = without(prediction, s)
+            columns = [
+                at.paired_difference(without(other, s)) / step
+                for other, step in zip(shifted, steps, strict=True)
+            ]
+            jacobian = np.stack(columns, axis=1)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                leverage[s] = np.linalg.norm(root * (jacobian - full), axis=0) / norm
+            weighted = jacobian * weights[:, None]
+            step = np.linalg.pinv(jacobian.T @ weighted) @ weighted.T @ (measured - at.mean)
+            deltas.append(np.clip(u_hat + step, 0.0, 1.0) - u_hat)
+        self._leverage = np.where(np.isfinite(leverage), leverage, 0.0)
+        spread = np.asarray(deltas) - np.mean(deltas, axis=0)
+        return np.asarray((n - 1) / n * spread.T @ spread, dtype=float)
 
     def _prediction_sigma(
         self, jacobian: FloatArray, covariance_u: FloatArray | None, prediction: Prediction
@@ -722,6 +893,16 @@ class Calibrator:
                 self.warnings.append(
                     f"{result.name} has no effect near the result (its bounds' effect was "
                     f"{result.effect_sigma:.2f} σ): its uncertainty is not known"
+                )
+            if self._leverage is not None and self._leverage[:, k].max() > ONE_SEED_LEVERAGE:
+                worst = int(np.argmax(self._leverage[:, k]))
+                self.warnings.append(
+                    f"{result.name}'s effect on the predictions rests on few vehicles: without "
+                    f"seed {self.problem.seeds[worst]} its Jacobian moves by "
+                    f"{100 * self._leverage[worst, k]:.0f} %; its figures turn sharply with the "
+                    "parameter on some vehicles and not on others (one near losing its line), "
+                    "so the objective is rough in it and σ, from the curvature at one point, "
+                    "is a lower bound"
                 )
 
     def _stopped(self, prediction: Prediction, problem: Problem, what: str) -> list[dict[str, Any]]:

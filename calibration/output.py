@@ -190,10 +190,11 @@ def to_json(result: CalibrationResult, meta: Mapping[str, Any]) -> dict[str, Any
         "optimiser": result.optimiser,
         "uncertainty_method": (
             "curvature: sandwich (Gauss-Newton) estimate from a forward-difference Jacobian at "
-            "the result (paired over the seeds finished at both points); residual covariance "
-            "= the target's means' (its spreads, else the twin's, correlated as the twin's "
-            "figures of one seed are, over the runs that finished) + the twin's means' over "
-            "its seeds; the optimiser's last step added as a uniform error"
+            "the result (paired over the seeds finished at both points): the target's means' "
+            "error (its spreads, else the twin's, correlated as the twin's figures of one seed "
+            "are, over the runs that finished) through the gain, plus the fit seeds' error by "
+            "the jackknife over the seeds of the Gauss-Newton step from the result; the "
+            "optimiser's last step added as a uniform error"
         ),
         "objective": {
             "kind": result.objective_kind,
@@ -207,6 +208,7 @@ def to_json(result: CalibrationResult, meta: Mapping[str, Any]) -> dict[str, Any
             "matrix": None if result.correlation is None else result.correlation.tolist(),
         },
         "covariance_scaled": None if result.covariance_u is None else result.covariance_u.tolist(),
+        "covariance_parts_scaled": result.uncertainty_parts,
         "residuals": result.comparison.rows(),
         "stopped": result.stopped,
         "warnings": list(result.warnings),
