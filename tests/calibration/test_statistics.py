@@ -12,10 +12,16 @@ import numpy as np
 import pytest
 
 from calibration import synthetic
-from calibration.fit import measurement_covariance, observation_sigma, stopped_rows
+from calibration.fit import (
+    Calibrator,
+    FitSettings,
+    measurement_covariance,
+    observation_sigma,
+    stopped_rows,
+)
 from calibration.parameters import FitParameter
 from calibration.problem import Observations, Prediction, Problem
-from calibration.targets import TableTarget, load_target
+from calibration.targets import TableRow, TableTarget, load_target
 from experiments.drive import RunResult
 from twin import TwinConfig
 from twin.scenario import build_config
@@ -151,3 +157,66 @@ def test_the_hidden_twins_table_counts_its_stopped_runs_and_leaves_them_out(
     assert compared["stopped"] == 1 and compared["runs"] == 4
     assert compared["predicted_stopped"] == 3 and compared["seeds"] == 6
     assert 0.05 < compared["p_value"] <= 1.0
+
+
+def _calibrator(seeds: int) -> Calibrator:
+    target = TableTarget(
+        source="made-up.csv",
+        rows=(TableRow("trapezoid", "improved", 1.0, 1.0, 0.5, 0.5, 10),),
+    )
+    problem = Problem(
+        target,
+        [FitParameter("nails.placement_sigma_m", 0.0, 0.01, 0.003, False, "given", "")],
+        {},
+        tuple(range(seeds)),
+        lambda tree: build_config(tree, "test"),
+    )
+    calibrator = Calibrator(problem, _StandInRunner(), FitSettings(), progress=False)  # type: ignore[arg-type]
+    calibrator._weights = np.ones(2)
+    return calibrator
+
+
+def test_the_jackknife_over_seeds_is_the_linear_seeds_error_where_the_figures_are_linear() -> None:
+    rng = np.random.default_rng(3)
+    n = 200
+    calibrator = _calibrator(n)
+    slope = np.array([2.0, 1.0])
+    # At û = 0.5 the figures average the measured ones (1 cm): the result is the fit's.
+    intercept = rng.normal(1.0, 0.3, size=(n, 2)) - 0.5 * slope
+    at = Prediction(intercept + 0.5 * slope, np.ones((n, 2), dtype=bool))
+    shifted = Prediction(intercept + 0.55 * slope, np.ones((n, 2), dtype=bool))
+    jackknife = calibrator._seed_jackknife(at, [shifted], [0.05], np.array([0.5]), np.ones(2))
+    assert jackknife is not None
+    gain = slope / (slope @ slope)
+    linear = gain @ at.mean_covariance @ gain
+    assert jackknife[0, 0] == pytest.approx(linear, rel=0.05)
+
+
+def test_the_curvature_check_widens_sigma_where_the_objective_is_flatter() -> None:
+    calibrator = _calibrator(4)
+    measured = calibrator.problem.observations.measured
+    jacobian = np.array([[2.0], [2.0]])
+    covariance = np.array([[0.01**2]])
+
+    def answer(flatness: float) -> Callable[..., list[Prediction]]:
+        def evaluate(points: Sequence[Any], phase: str, *args: Any, **kw: Any) -> Any:
+            # Predictions that move as the Jacobian says, times ``flatness``, from û = 0.5.
+            return [
+                Prediction(
+                    np.tile(measured + flatness * jacobian[:, 0] * (p[0] - 0.5), (4, 1)),
+                    np.ones((4, 2), dtype=bool),
+                )
+                for p in points
+            ]
+
+        return evaluate
+
+    calibrator.evaluate = answer(1.0)  # type: ignore[method-assign]
+    kept = calibrator._scan(np.array([0.5]), [0], jacobian, covariance, 0.0)
+    assert kept[0, 0] == pytest.approx(covariance[0, 0])
+    assert len(calibrator.scan) == 2 and not calibrator.warnings
+    calibrator.evaluate = answer(0.5)  # type: ignore[method-assign]
+    widened = calibrator._scan(np.array([0.5]), [0], jacobian, covariance, 0.0)
+    # Half the slope: a quarter of the curvature, twice the σ.
+    assert np.sqrt(widened[0, 0]) == pytest.approx(0.02)
+    assert any("σ is widened ×2" in w for w in calibrator.warnings)
