@@ -899,10 +899,10 @@ class Calibrator:
                 self.warnings.append(
                     f"{result.name}'s effect on the predictions rests on few vehicles: without "
                     f"seed {self.problem.seeds[worst]} its Jacobian moves by "
-                    f"{100 * self._leverage[worst, k]:.0f} %; its figures turn sharply with the "
-                    "parameter on some vehicles and not on others (one near losing its line), "
-                    "so the objective is rough in it and σ, from the curvature at one point, "
-                    "is a lower bound"
+                    f"{100 * self._leverage[worst, k]:.0f} %; its figures move with the "
+                    "parameter on some vehicles far more than on others (one near losing its "
+                    "line, or one whose draw dominates), so the objective is rough in it and σ "
+                    "rests on those few"
                 )
 
     def _stopped(self, prediction: Prediction, problem: Problem, what: str) -> list[dict[str, Any]]:
