@@ -1,15 +1,19 @@
 """The fit: screening, optimisation, uncertainty, identifiability, validation.
 
 With m(u) the twin's prediction (mean over the common seeds) at the scaled parameters
-u ∈ [0, 1]^p (:mod:`calibration.parameters`) and y the target's numbers:
+u ∈ [0, 1]^p (:mod:`calibration.parameters`) and y the target's numbers. A table's numbers
+are of the runs that finished their lap or path, on both sides: the target's rows count the
+runs that stopped beside them, and the twin's means are over the seeds whose run finished
+(:class:`~calibration.problem.Prediction`); the runs that stopped are compared row by row
+(:func:`stopped_rows`), not fitted.
 
 1. **Weights.** Each observation's standard error σ_i, from the start point u₀:
-   σ_i² = s_i²/n_i + c_ii/N, where s_i is the target's spread of one run where it gives one,
+   σ_i² = s_i²/n_i + c_ii/N_i, where s_i is the target's spread of one run where it gives one,
    else the twin's own seed-to-seed spread (a measured run is taken to vary as the twin's runs
    do), n_i the runs the measured number is the mean of, c_ii the twin's seed-to-seed variance
-   and N the seeds (the prediction's own error). σ_i is at least :data:`SIGMA_FLOOR_FRACTION`
-   of |y_i| and :data:`SIGMA_FLOOR` (cm, or m for a trajectory), so that a figure that does not
-   vary over seeds cannot weigh without bound.
+   and N_i the seeds its mean is over (the prediction's own error). σ_i is at least
+   :data:`SIGMA_FLOOR_FRACTION` of |y_i| and :data:`SIGMA_FLOOR` (cm, or m for a trajectory),
+   so that a figure that does not vary over seeds cannot weigh without bound.
 2. **Screening** (identifiability, first kind). Each parameter alone is set to its lower and
    its upper bound, the others at u₀ (2p evaluations, run together). Its effect is the largest
    change of a predicted number in units of σ_i. A parameter whose effect is below
@@ -27,20 +31,24 @@ u ∈ [0, 1]^p (:mod:`calibration.parameters`) and y the target's numbers:
    its values rounded to six significant digits as the scenario file writes them.
 4. **Uncertainty from the objective's curvature**, as a sandwich (Gauss–Newton) estimate: J the
    Jacobian of m at the result by forward differences of step :data:`JACOBIAN_STEP` (towards the
-   interior, one batch of q evaluations), W the weights (1/σ_i², or 1/T for a trajectory),
-   G = (JᵀWJ)⁻¹JᵀW and Cov(u) = G·Σ·Gᵀ with Σ = Σ_meas + C/N: C the twin's seed-to-seed
-   covariance at the result (N seeds: the common seeds' own error) and Σ_meas the measurement's,
-   s_i²/n_i where the target gives a spread, else C/n (the rows of one vehicle, as correlated as
-   one seed's are; a trajectory: one run's). A parameter's σ in its own unit is σ_u·|dθ/du|.
-   The 95 % interval is ±t₀.₉₇₅(N − 1)·σ_u mapped through the scale (:func:`interval_factor`:
-   σ rests on a covariance over N seeds). The correlation matrix is Cov(u)'s. σ_u also holds the optimiser's resolution, its last
-   step size taken as a uniform error (:func:`resolution_u`).
+   interior, one batch of q evaluations; each difference over the seeds finished at both
+   points, so that a seed's run stopping at one and not the other does not count as the
+   parameters' effect), W the weights (1/σ_i², or 1/T for a trajectory), G = (JᵀWJ)⁻¹JᵀW and
+   Cov(u) = G·Σ·Gᵀ with Σ = Σ_meas + Σ_seeds. Σ_seeds is the covariance of the twin's means
+   over its N seeds at the result (c_ij·N_ij/(N_i·N_j), N_ij the seeds finished in both: the
+   common seeds' own error); Σ_meas the target's means', ρ_ij·s_i·s_j·min(n_i, n_j)/(n_i·n_j),
+   with s_i as in 1 and ρ the twin's correlation of one seed's figures (the rows of one
+   vehicle, or of the same vehicles, are as correlated as one seed's are; a trajectory: one
+   run's). A parameter's σ in its own unit is σ_u·|dθ/du|. The 95 % interval is
+   ±t₀.₉₇₅(N − 1)·σ_u mapped through the scale (:func:`interval_factor`: σ rests on a
+   covariance over N seeds). The correlation matrix is Cov(u)'s. σ_u also holds the
+   optimiser's resolution, its last step size taken as a uniform error (:func:`resolution_u`).
 5. **Identifiability, second kind**: two parameters with |correlation| above
    ``max_correlation`` trade off (the target fixes a combination of them, not each); a
    parameter whose σ_u is above :data:`POORLY_DETERMINED_SIGMA_U` is hardly determined. Both are
    warned of, with the numbers.
 6. **Validation** on held-out targets: the prediction at the result, with its uncertainty
-   σ_pred² = (J_v·Cov(u)·J_vᵀ)_ii + c_ii/N from the same kind of Jacobian on the held-out
+   σ_pred² = (J_v·Cov(u)·J_vᵀ)_ii + (Σ_seeds)_ii from the same kind of Jacobian on the held-out
    target, against the measured number and its own σ (as in 1), z = (m − y)/√(σ_pred² + σ_y²).
 
 Every evaluation is recorded (phase, values, objective) for the objective's history.
@@ -88,6 +96,16 @@ POORLY_DETERMINED_SIGMA_U = 0.25
 #: (in the target's unit: cm for a table, m for a trajectory).
 SIGMA_FLOOR_FRACTION = 0.01
 SIGMA_FLOOR = {"cm": 0.01, "m": 0.001}
+#: The curvature is checked this many σ from the result (:meth:`Calibrator._scan`), and a
+#: widening by more than this factor is warned of.
+SCAN_SIGMAS = 2.0
+SCAN_WARN_FACTOR = 1.5
+#: Leaving one seed out moves a parameter's Jacobian column by more than this (relative,
+#: weighted norm): its effect rests on few vehicles. Where every seed's figures move alike the
+#: column moves by about 1/(N − 1) (11 % for 10 seeds, 20 % for 6).
+ONE_SEED_LEVERAGE = 0.5
+#: Below this p of Fisher's exact test the twin's runs and the target's stop differently often.
+STOPPED_P_VALUE = 0.05
 
 
 @dataclass(frozen=True)
@@ -185,6 +203,8 @@ class Validation:
     source: str
     comparison: Comparison
     summary: dict[str, float]
+    #: Runs that stopped, row by row, the target's against the twin's (:func:`stopped_rows`).
+    stopped: list[dict[str, Any]] = field(default_factory=list)
 
 
 @dataclass
@@ -203,6 +223,10 @@ class CalibrationResult:
     warnings: list[str]
     history: list[dict[str, Any]]
     optimiser: dict[str, Any]
+    #: Runs at the result that stopped, row by row, the target's against the twin's.
+    stopped: list[dict[str, Any]] = field(default_factory=list)
+    #: Cov(u)'s parts (scaled units): the target's means', the fit seeds' (linear, jackknife).
+    uncertainty_parts: dict[str, Any] = field(default_factory=dict)
     validations: list[Validation] = field(default_factory=list)
 
     def values(self) -> dict[str, float]:
@@ -242,24 +266,56 @@ def objective_kind(problem: Problem) -> str:
     return "chi2" if isinstance(problem.target, TableTarget) else "rms_position_error_cm"
 
 
-def observation_sigma(obs: Observations, prediction: Prediction, seeds: int) -> FloatArray:
+def observation_sigma(obs: Observations, prediction: Prediction) -> FloatArray:
     """σ_i of each observation (see the module's docstring, 1)."""
     variance = prediction.sd**2
     one_run = np.where(np.isnan(obs.given_sd), variance, obs.given_sd**2)
-    sigma = np.sqrt(one_run / obs.runs + variance / seeds)
+    sigma = np.sqrt(one_run / obs.runs + np.diag(prediction.mean_covariance))
     floor = np.maximum(SIGMA_FLOOR_FRACTION * np.abs(obs.measured), SIGMA_FLOOR[obs.unit])
     return np.asarray(np.maximum(sigma, floor), dtype=float)
 
 
 def measurement_covariance(obs: Observations, prediction: Prediction) -> FloatArray:
-    """Σ_meas: the target's spreads where it gives them, else the twin's seed covariance."""
-    covariance = prediction.covariance / obs.runs[:, None] ** 0.5 / obs.runs[None, :] ** 0.5
-    given = ~np.isnan(obs.given_sd)
-    covariance[given, :] = 0.0
-    covariance[:, given] = 0.0
-    index = np.flatnonzero(given)
-    covariance[index, index] = obs.given_sd[index] ** 2 / obs.runs[index]
-    return np.asarray(covariance, dtype=float)
+    """Σ_meas, the covariance of the target's means: each number's spread of one run (the
+    target's where it gives one, else the twin's), correlated as the twin's figures of one seed
+    are (the rows of one vehicle, or of the same vehicles), over the runs the means are of:
+    Σ_ij = ρ_ij·s_i·s_j·min(n_i, n_j)/(n_i·n_j), the runs of the smaller count being among the
+    other's."""
+    twin_sd = prediction.sd
+    sd = np.where(np.isnan(obs.given_sd), twin_sd, obs.given_sd)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        correlation = prediction.covariance / np.outer(twin_sd, twin_sd)
+    correlation = np.where(np.isfinite(correlation), np.clip(correlation, -1.0, 1.0), 0.0)
+    np.fill_diagonal(correlation, 1.0)
+    runs = obs.runs
+    shared = np.minimum.outer(runs, runs) / np.outer(runs, runs)
+    return np.asarray(correlation * np.outer(sd, sd) * shared, dtype=float)
+
+
+def stopped_rows(problem: Problem, prediction: Prediction) -> list[dict[str, Any]]:
+    """A table's runs that stopped before the end of their lap or path, row by row: the
+    target's (``stopped`` of ``runs``) against the twin's at the same parameters (of its N
+    seeds), with the two-sided p of Fisher's exact test that both stop alike (1 where neither
+    stops). Empty for a trajectory."""
+    target = problem.target
+    if not isinstance(target, TableTarget):
+        return []
+    seeds = len(problem.seeds)
+    rows = []
+    for row, predicted in zip(target.rows, prediction.stopped_per_row, strict=True):
+        table = [[row.stopped, row.runs - row.stopped], [predicted, seeds - predicted]]
+        p_value = 1.0 if row.stopped + predicted == 0 else float(stats.fisher_exact(table)[1])
+        rows.append(
+            {
+                "label": f"{row.path} {row.mode}",
+                "runs": row.runs,
+                "stopped": row.stopped,
+                "seeds": seeds,
+                "predicted_stopped": predicted,
+                "p_value": p_value,
+            }
+        )
+    return rows
 
 
 class Calibrator:
@@ -281,9 +337,15 @@ class Calibrator:
         self.history: list[dict[str, Any]] = []
         self.warnings: list[str] = []
         self._weights: FloatArray | None = None
+        #: Cov(u)'s parts at the result: the target's means', the seeds' (linear, jackknife).
+        self.uncertainty_parts: dict[str, Any] = {}
+        #: The scan of the curvature at ±SCAN_SIGMAS·σ: parameter, value, objective, rises.
+        self.scan: list[dict[str, Any]] = []
+        #: Per seed left out (rows) and fitted parameter: how much the Jacobian's column moves.
+        self._leverage: FloatArray | None = None
         self._memo: dict[tuple[int, tuple[float, ...]], Prediction] = {}
         p = len(problem.parameters)
-        total = 1 + 2 * p + settings.max_evaluations + p + 1
+        total = 1 + 2 * p + settings.max_evaluations + p + 1 + 2 * p
         total += sum(1 + p for _ in self.validations)
         self._bar = tqdm.tqdm(
             total=total,
@@ -367,7 +429,7 @@ class Calibrator:
         start_prediction, *screen = self.evaluate(points[:1], "start") + self.evaluate(
             points[1:], "screen"
         )
-        sigma = observation_sigma(obs, start_prediction, n_seeds)
+        sigma = observation_sigma(obs, start_prediction)
         if isinstance(problem.target, TableTarget):
             self._weights = 1.0 / sigma**2
         for entry, prediction in zip(self.history, [start_prediction, *screen], strict=True):
@@ -420,12 +482,20 @@ class Calibrator:
             if entry["values"] == fitted_values:
                 entry["phase"] = "fitted"
         fitted_objective = self.objective(fitted_prediction)
-        self._incomplete_warning(fitted_prediction, problem, "the fit")
+        stopped = self._stopped(fitted_prediction, problem, "the fit")
 
         jacobian = np.zeros((obs.measured.size, len(identified)))
         for column, (j, prediction) in enumerate(zip(identified, shifted, strict=True)):
-            jacobian[:, column] = (prediction.mean - fitted_prediction.mean) / steps[j]
-        covariance_u, correlation = self._uncertainty(jacobian, fitted_prediction)
+            jacobian[:, column] = fitted_prediction.paired_difference(prediction) / steps[j]
+        covariance_u, correlation = self._uncertainty(
+            jacobian,
+            fitted_prediction,
+            shifted,
+            [steps[j] for j in identified],
+            u_hat[identified],
+        )
+        if covariance_u is not None:
+            covariance_u = self._scan(u_hat, identified, jacobian, covariance_u, fitted_objective)
         if identified and n_seeds < len(identified) + 2:
             self.warnings.append(
                 f"{n_seeds} seeds for {len(identified)} fitted "
@@ -485,6 +555,8 @@ class Calibrator:
             warnings=self.warnings,
             history=self.history,
             optimiser=optimiser,
+            stopped=stopped,
+            uncertainty_parts={**self.uncertainty_parts, "scan": self.scan},
         )
         for validation in self.validations:
             result.validations.append(
@@ -537,7 +609,9 @@ class Calibrator:
                 point[j] += step
                 points.append(point)
             at, *shifted = self.evaluate(points, "fit")
-            columns = [(p.mean - at.mean) / step for p, step in zip(shifted, steps, strict=True)]
+            columns = [
+                at.paired_difference(p) / step for p, step in zip(shifted, steps, strict=True)
+            ]
             return np.asarray(root_weights[:, None] * np.stack(columns, axis=1), dtype=float)
 
         v0 = u0[identified]
@@ -603,7 +677,12 @@ class Calibrator:
         return np.asarray(best["u"], dtype=float), info
 
     def _uncertainty(
-        self, jacobian: FloatArray, prediction: Prediction
+        self,
+        jacobian: FloatArray,
+        prediction: Prediction,
+        shifted: Sequence[Prediction],
+        steps: Sequence[float],
+        u_hat: FloatArray,
     ) -> tuple[FloatArray | None, FloatArray | None]:
         """Cov(u) and the correlation matrix of the identified parameters (step 4)."""
         problem = self.problem
@@ -611,16 +690,23 @@ class Calibrator:
         q = jacobian.shape[1]
         if q == 0:
             return None, None
-        if isinstance(problem.target, TableTarget):
-            assert self._weights is not None
-            weights = self._weights
-        else:
-            weights = np.full(obs.measured.size, 2.0 / obs.measured.size)
+        weights = self._objective_weights()
         weighted = jacobian * weights[:, None]
         curvature = jacobian.T @ weighted
         gain = np.linalg.pinv(curvature) @ weighted.T
-        noise = measurement_covariance(obs, prediction) + prediction.covariance / len(problem.seeds)
-        covariance = gain @ noise @ gain.T
+        target_part = gain @ measurement_covariance(obs, prediction) @ gain.T
+        linear_seeds = gain @ prediction.mean_covariance @ gain.T
+        jackknife = self._seed_jackknife(prediction, shifted, steps, u_hat, weights)
+        seeds_part = linear_seeds if jackknife is None else jackknife
+        covariance = target_part + seeds_part
+        self.uncertainty_parts = {
+            "target": target_part.tolist(),
+            "seeds_linear": linear_seeds.tolist(),
+            "seeds_jackknife": None if jackknife is None else jackknife.tolist(),
+            "jacobian_leverage_per_seed": None
+            if self._leverage is None
+            else self._leverage.tolist(),
+        }
         sd = np.sqrt(np.clip(np.diag(covariance), 0.0, None))
         with np.errstate(invalid="ignore", divide="ignore"):
             correlation = covariance / np.outer(sd, sd)
@@ -633,10 +719,144 @@ class Calibrator:
             )
         return np.asarray(covariance, dtype=float), np.asarray(correlation, dtype=float)
 
+    def _scan(
+        self,
+        u_hat: FloatArray,
+        identified: list[int],
+        jacobian: FloatArray,
+        covariance_u: FloatArray,
+        fitted_objective: float,
+    ) -> FloatArray:
+        """The curvature checked at the scale of the uncertainty (step 4b): each fitted
+        parameter alone at û ± :data:`SCAN_SIGMAS`·σ_u (2q evaluations, run together). The
+        Gauss–Newton model expects the objective to rise there by δ²·(JᵀWJ)_jj. The parabola
+        through the result and the two points curves ρ times as much (ρ the mean of the two
+        sides' rise over the expected one); where ρ < 1 (the objective is rough or flat beyond
+        the forward difference's 5 % step, as when a parameter acts through a few vehicles near
+        losing their line) σ_u is widened by 1/√ρ, to at most half the range (ρ ≤ 0: no
+        curvature at all); where ρ ≥ 1, σ_u is kept. A scan point below the result is warned
+        of. The covariance's rows and columns are scaled alike, so the correlations stay."""
+        weights = self._objective_weights()
+        curvature = np.einsum("ij,i,ij->j", jacobian, weights, jacobian)
+        sigma_u = np.sqrt(np.clip(np.diag(covariance_u), 0.0, None))
+        points: list[FloatArray] = []
+        sides: list[tuple[int, float]] = []
+        for k, j in enumerate(identified):
+            for sign in (-1.0, 1.0):
+                point = u_hat.copy()
+                point[j] = min(max(u_hat[j] + sign * SCAN_SIGMAS * sigma_u[k], 0.0), 1.0)
+                distance = abs(point[j] - u_hat[j])
+                if distance > 1e-9:
+                    points.append(point)
+                    sides.append((k, distance))
+        predictions = self.evaluate(points, "scan") if points else []
+        ratio_sums = np.zeros(len(identified))
+        ratio_counts = np.zeros(len(identified))
+        lower = [False] * len(identified)
+        self.scan = []
+        for (k, distance), point, prediction in zip(sides, points, predictions, strict=True):
+            rise = self.objective(prediction) - fitted_objective
+            expected = distance**2 * curvature[k]
+            if expected > 0.0:
+                ratio_sums[k] += rise / expected
+                ratio_counts[k] += 1
+            lower[k] = lower[k] or rise < 0.0
+            self.scan.append(
+                {
+                    "parameter": self.problem.parameters[identified[k]].name,
+                    "value": self.problem.parameters[identified[k]].value(
+                        float(point[identified[k]])
+                    ),
+                    "objective": display_objective(self.problem, self.objective(prediction)),
+                    "rise": rise,
+                    "expected_rise": expected,
+                }
+            )
+        factors = np.ones(len(identified))
+        for k, j in enumerate(identified):
+            name = self.problem.parameters[j].name
+            if lower[k]:
+                self.warnings.append(
+                    f"{name}: {SCAN_SIGMAS:g}σ from the result the objective is lower than at "
+                    "the result (the objective is rough, with other minima as deep, and the "
+                    "optimiser stopped in one of them): refit on other seeds, or with more"
+                )
+            if not ratio_counts[k] or sigma_u[k] <= 0.0:
+                continue
+            # The parabola through the result and the scan's points, against the model's.
+            ratio = ratio_sums[k] / ratio_counts[k]
+            if ratio >= 1.0:
+                continue
+            widest = 0.5 / sigma_u[k]
+            factors[k] = widest if ratio <= 0.0 else min(1.0 / math.sqrt(ratio), widest)
+            if factors[k] > SCAN_WARN_FACTOR:
+                self.warnings.append(
+                    f"{name}: over ±{SCAN_SIGMAS:g}σ the objective curves "
+                    f"{100 * max(ratio, 0.0):.0f} % as much as its curvature at the result "
+                    f"says (rough or flat beyond the Jacobian's step): σ is widened "
+                    f"×{factors[k]:.2g}"
+                )
+        return np.asarray(covariance_u * np.outer(factors, factors), dtype=float)
+
+    def _objective_weights(self) -> FloatArray:
+        obs = self.problem.observations
+        if isinstance(self.problem.target, TableTarget):
+            assert self._weights is not None
+            return self._weights
+        return np.full(obs.measured.size, 2.0 / obs.measured.size)
+
+    def _seed_jackknife(
+        self,
+        prediction: Prediction,
+        shifted: Sequence[Prediction],
+        steps: Sequence[float],
+        u_hat: FloatArray,
+        weights: FloatArray,
+    ) -> FloatArray | None:
+        """The fit seeds' share of Cov(u), by the jackknife over the seeds: with seed s left
+        out, the Gauss–Newton step from the result, Δ_s = (J_sᵀWJ_s)⁻¹J_sᵀW(y − m_s), m_s and
+        J_s the prediction and the Jacobian over the other seeds (from the runs already made;
+        the step kept within the bounds), and Cov = (N − 1)/N·Σ_s (Δ_s − Δ̄)(Δ_s − Δ̄)ᵀ. Where
+        the figures are linear in the parameters this is G·(C/N)·Gᵀ; where one seed's figures
+        turn sharply (a vehicle near losing its line), it is what leaving that vehicle out
+        does to the fit, which C/N at one point does not see. None below 3 seeds."""
+        n = prediction.per_seed.shape[0]
+        if n < 3:
+            return None
+        measured = self.problem.observations.measured
+
+        def without(p: Prediction, s: int) -> Prediction:
+            keep = np.arange(n) != s
+            return Prediction(p.per_seed[keep], None if p.completed is None else p.completed[keep])
+
+        full = np.stack(
+            [prediction.paired_difference(o) / h for o, h in zip(shifted, steps, strict=True)],
+            axis=1,
+        )
+        root = np.sqrt(weights)[:, None]
+        norm = np.linalg.norm(root * full, axis=0)
+        deltas = []
+        leverage = np.zeros((n, len(steps)))
+        for s in range(n):
+            at = without(prediction, s)
+            columns = [
+                at.paired_difference(without(other, s)) / step
+                for other, step in zip(shifted, steps, strict=True)
+            ]
+            jacobian = np.stack(columns, axis=1)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                leverage[s] = np.linalg.norm(root * (jacobian - full), axis=0) / norm
+            weighted = jacobian * weights[:, None]
+            step = np.linalg.pinv(jacobian.T @ weighted) @ weighted.T @ (measured - at.mean)
+            deltas.append(np.clip(u_hat + step, 0.0, 1.0) - u_hat)
+        self._leverage = np.where(np.isfinite(leverage), leverage, 0.0)
+        spread = np.asarray(deltas) - np.mean(deltas, axis=0)
+        return np.asarray((n - 1) / n * spread.T @ spread, dtype=float)
+
     def _prediction_sigma(
         self, jacobian: FloatArray, covariance_u: FloatArray | None, prediction: Prediction
     ) -> FloatArray:
-        variance = prediction.sd**2 / len(self.problem.seeds)
+        variance = np.diag(prediction.mean_covariance)
         if covariance_u is not None and jacobian.shape[1]:
             variance = variance + np.einsum("ij,jk,ik->i", jacobian, covariance_u, jacobian)
         return np.asarray(np.sqrt(np.clip(variance, 0.0, None)), dtype=float)
@@ -674,16 +894,44 @@ class Calibrator:
                     f"{result.name} has no effect near the result (its bounds' effect was "
                     f"{result.effect_sigma:.2f} σ): its uncertainty is not known"
                 )
+            if self._leverage is not None and self._leverage[:, k].max() > ONE_SEED_LEVERAGE:
+                worst = int(np.argmax(self._leverage[:, k]))
+                self.warnings.append(
+                    f"{result.name}'s effect on the predictions rests on few vehicles: without "
+                    f"seed {self.problem.seeds[worst]} its Jacobian moves by "
+                    f"{100 * self._leverage[worst, k]:.0f} %; its figures move with the "
+                    "parameter on some vehicles far more than on others (one near losing its "
+                    "line, or one whose draw dominates), so the objective is rough in it and σ "
+                    "rests on those few"
+                )
 
-    def _incomplete_warning(self, prediction: Prediction, problem: Problem, what: str) -> None:
-        """Say so when runs at the result did not finish their lap or path."""
+    def _stopped(self, prediction: Prediction, problem: Problem, what: str) -> list[dict[str, Any]]:
+        """The runs at the result that did not finish, row by row against the target's; warned
+        of when any did, and when the twin's and the target's differ (Fisher p < 0.05)."""
+        rows = stopped_rows(problem, prediction)
         if prediction.incomplete:
             runs = prediction.per_seed.shape[0] * prediction.per_seed.shape[1] // 2
             self.warnings.append(
                 f"{prediction.incomplete} of {runs} runs of {what} at the result did not finish "
                 "their lap or path in time (the vehicle lost its line and stopped, or stalled): "
-                "their figures are those of a vehicle that stopped, not of a lap"
+                "their figures are left out of their rows' means, as a table's are of the runs "
+                "that finished"
+                + (
+                    f"; {prediction.all_incomplete} predicted numbers have no finished run and "
+                    "are those of vehicles that stopped"
+                    if prediction.all_incomplete
+                    else ""
+                )
             )
+        for row in rows:
+            if row["p_value"] < STOPPED_P_VALUE:
+                self.warnings.append(
+                    f"{row['label']} ({what}): {row['predicted_stopped']} of the twin's "
+                    f"{row['seeds']} runs stop before the end, {row['stopped']} of the target's "
+                    f"{row['runs']} (Fisher p = {row['p_value']:.2g}): the fitted twin does not "
+                    "and the vehicle do not lose their line alike"
+                )
+        return rows
 
     def _validate(
         self,
@@ -707,9 +955,9 @@ class Calibrator:
         jacobian = np.zeros((problem.observations.measured.size, len(identified)))
         for column, (j, prediction) in enumerate(zip(identified, shifted_predictions, strict=True)):
             du = params[j].unit(points[column + 1][j]) - params[j].unit(values[j])
-            jacobian[:, column] = (prediction.mean - fitted.mean) / (du if du else steps[j])
+            jacobian[:, column] = fitted.paired_difference(prediction) / (du if du else steps[j])
         obs = problem.observations
-        variance = fitted.sd**2 / len(problem.seeds)
+        variance = np.diag(fitted.mean_covariance)
         if covariance_u is not None and jacobian.shape[1]:
             variance = variance + np.einsum("ij,jk,ik->i", jacobian, covariance_u, jacobian)
         comparison = Comparison(
@@ -719,7 +967,7 @@ class Calibrator:
             sigma_measured=np.sqrt(np.diag(measurement_covariance(obs, fitted))),
             sigma_predicted=np.sqrt(np.clip(variance, 0.0, None)),
         )
-        self._incomplete_warning(fitted, problem, f"the validation on {source}")
+        stopped = self._stopped(fitted, problem, f"the validation on {source}")
         residual = comparison.residual
         summary = {
             "incomplete_runs": float(fitted.incomplete),
@@ -730,4 +978,4 @@ class Calibrator:
             ),
             "within_2_sigma": float(np.mean(np.abs(comparison.z) <= 2.0)),
         }
-        return Validation(source=source, comparison=comparison, summary=summary)
+        return Validation(source=source, comparison=comparison, summary=summary, stopped=stopped)
