@@ -2,7 +2,9 @@
 
 A watcher on the telemetry WebSocket counts the main twin's frames in each wall second while an
 attack runs (and for ``--settle`` seconds after it); the service's resident memory is read from
-/proc before and after. Per attack the benchmark prints what the service answered, the fewest
+/proc before and after. The watcher runs in a process of its own: the attacks make their bodies
+(a 10 000-row CSV, 100 MB of cookie) in this one, and a watcher beside them would count its own
+stalls as the service's. Per attack the benchmark prints what the service answered, the fewest
 frames the watcher got in any second of it (against the stream rate), the longest gap between
 two frames, and the growth of the resident memory. The target: ≥ 45 frames in every second
 (at 50 Hz) and ≤ 50 MB of growth. The figures are the machine's as much as the service's: on a
@@ -18,23 +20,33 @@ import asyncio
 import itertools
 import json
 import math
+import multiprocessing
+import multiprocessing.context
+import multiprocessing.sharedctypes
 import os
 import time
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field
+from multiprocessing.synchronize import Event
 
 import httpx
 import websockets
 from service import free_port, rss_mb, service
 
+#: Most arrivals the watcher keeps (at 50 Hz, some 5.5 hours).
+MAX_ARRIVALS = 1_000_000
 
-@dataclass
-class Watcher:
-    """Counts the main twin's telemetry frames per wall second."""
 
-    arrivals: list[float] = field(default_factory=list)
+def watch(
+    url: str,
+    arrivals: "multiprocessing.sharedctypes.SynchronizedArray[float]",
+    count: "multiprocessing.sharedctypes.Synchronized[int]",
+    stop: Event,
+) -> None:
+    """In the watcher's process: note the monotonic time of each of the main twin's telemetry
+    frames in ``arrivals`` (``count`` of them so far) until ``stop`` is set."""
 
-    async def watch(self, url: str, stop: asyncio.Event) -> None:
+    async def run() -> None:
         async with websockets.connect(url, max_size=2**24) as ws:
             while not stop.is_set():
                 try:
@@ -43,7 +55,44 @@ class Watcher:
                     continue
                 frame = json.loads(text)
                 if frame.get("type") == "telemetry" and frame.get("twin") == "main":
-                    self.arrivals.append(time.monotonic())
+                    index = count.value
+                    if index < MAX_ARRIVALS:
+                        arrivals[index] = time.monotonic()
+                        count.value = index + 1
+
+    asyncio.run(run())
+
+
+@dataclass
+class Watcher:
+    """Counts the main twin's telemetry frames per wall second, from a process of its own
+    (monotonic time is the machine's, so its arrivals compare with this process's clock)."""
+
+    url: str
+    context: multiprocessing.context.SpawnContext = field(
+        default_factory=lambda: multiprocessing.get_context("spawn")
+    )
+
+    def __post_init__(self) -> None:
+        self._arrivals = self.context.Array("d", MAX_ARRIVALS, lock=False)
+        self._count = self.context.Value("q", 0, lock=False)
+        self._stop = self.context.Event()
+        self._process = self.context.Process(
+            target=watch, args=(self.url, self._arrivals, self._count, self._stop), daemon=True
+        )
+
+    def start(self) -> None:
+        self._process.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._process.join(timeout=10)
+        if self._process.is_alive():
+            self._process.kill()
+
+    @property
+    def arrivals(self) -> list[float]:
+        return list(self._arrivals[: self._count.value])
 
     def figures(self, start: float, end: float) -> tuple[int, float]:
         """Fewest frames in a whole second of [start, end), and the longest gap, s."""
@@ -195,13 +244,18 @@ async def restore(base: str) -> None:
 
 
 async def run(args: argparse.Namespace, base: str, pid: int) -> None:
-    url = base.replace("http", "ws", 1) + "/ws/telemetry"
-    watcher = Watcher()
-    stop = asyncio.Event()
-    watching = asyncio.create_task(watcher.watch(url, stop))
+    watcher = Watcher(base.replace("http", "ws", 1) + "/ws/telemetry")
+    watcher.start()
+    try:
+        await _run(args, base, pid, watcher)
+    finally:
+        watcher.stop()
+
+
+async def _run(args: argparse.Namespace, base: str, pid: int, watcher: Watcher) -> None:
     await asyncio.sleep(2.0)
     print(f"load average {os.getloadavg()[0]:.1f}; stream 50 Hz; target ≥ 45 frames every second")
-    print(f"{'attack':22} {'answer':44} {'min fps':>7} {'gap s':>6} {'RSS +MB':>8}")
+    print(f"{'attack':22} {'answer':44} {'min fps':>7} {'gap s':>6} {'RSS +MB':>8} {'load':>5}")
     for name in args.only or ATTACKS:
         await restore(base)
         await asyncio.sleep(1.0)
@@ -212,9 +266,11 @@ async def run(args: argparse.Namespace, base: str, pid: int) -> None:
         end = time.monotonic()
         fewest, gap = watcher.figures(start, end)
         growth = rss_mb(pid) - before
-        print(f"{name:22} {answer[:44]:44} {fewest:7d} {gap:6.2f} {growth:8.1f}", flush=True)
-    stop.set()
-    await watching
+        load = os.getloadavg()[0]
+        print(
+            f"{name:22} {answer[:44]:44} {fewest:7d} {gap:6.2f} {growth:8.1f} {load:5.1f}",
+            flush=True,
+        )
 
 
 def main() -> None:

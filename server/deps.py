@@ -7,6 +7,7 @@ from typing import Annotated, Any
 from fastapi import Depends, Request
 from pydantic import BaseModel
 
+from server.collector import held
 from server.commands import COMMANDS
 from server.events import EventLog
 from server.hub import Hub
@@ -33,7 +34,7 @@ class Runtime:
         # The build reads a scenario's nail map and checks a whole configuration (a pure
         # function of the request): for a large map, tens of milliseconds of Python kept off
         # the event loop's thread, which every stream shares.
-        command = await asyncio.to_thread(COMMANDS[name].build, request)
+        command = await asyncio.to_thread(held(COMMANDS[name].build), request)
         return await self.loop.submit(command)
 
 

@@ -6,7 +6,6 @@ Linux hands the listener's buffer sizes to every connection it accepts.
 
 import asyncio
 import contextlib
-import gc
 import logging
 import re
 import signal
@@ -21,6 +20,7 @@ from fastapi import FastAPI
 from uvicorn.protocols.http.h11_impl import H11Protocol
 
 from server.app import create_app
+from server.collector import freeze_long_lived
 from server.settings import ServerSettings
 
 log = logging.getLogger(__name__)
@@ -118,6 +118,12 @@ class TwinServer(uvicorn.Server):
     #: Monotonic time of the signal that asked for the shutdown (None before one).
     stop_requested: float | None = None
 
+    async def startup(self, sockets: list[socket.socket] | None = None) -> None:
+        await super().startup(sockets)
+        # What the lifespan made (the twin's compiled kernels, the app's routes, the scene)
+        # lives as long as the process, like the imports frozen before it started.
+        freeze_long_lived()
+
     def handle_exit(self, sig: int, frame: FrameType | None) -> None:
         if self.stop_requested is None:
             self.stop_requested = time.monotonic()
@@ -210,8 +216,7 @@ def serve(settings: ServerSettings) -> None:
     # as long as the process. Frozen out of the collector's generations, it is no longer
     # traversed by each full collection, which a new twin's objects set off and which stops
     # every thread, the streams included: 150-200 ms on a 2-core machine, 24 ms after.
-    gc.collect()
-    gc.freeze()
+    freeze_long_lived()
     try:
         TwinServer(config).run(sockets=[sock])
     finally:
