@@ -103,6 +103,7 @@ class CommandHandling:
     _factory: Callable[[TwinConfig, int], Twin]
     _publisher: Publisher
     _frame_period: float
+    _next_frame: float
     _requester: "asyncio.Future[Any] | None"
 
     # Provided by the loop.
@@ -159,14 +160,19 @@ class CommandHandling:
             raise ApiError(503, "the command was cancelled: it took too long; nothing changed")
 
     async def _streaming_while(self, work: Awaitable[T]) -> T:
-        """Await ``work`` (done in a worker thread) with the frames flowing meanwhile, at the
-        stream's period: the twins stand still, since what is built will replace them or join
-        them at this instant, and every watcher goes on getting frames."""
+        """Await ``work`` (done in a worker thread) with the frames flowing meanwhile, on the
+        stream's own schedule (the ticks'): the twins stand still, since what is built will
+        replace them or join them at this instant, and every watcher goes on getting frames.
+
+        The frames keep the stream's instants rather than a period counted from each wait:
+        counted so, each frame came a wake-up late, and commands served back to back (50 path
+        changes at once: two seconds of builds with no tick between them) thinned the stream to
+        some 35-40 frames a second."""
         job = asyncio.ensure_future(work)
         while not job.done():
-            await asyncio.wait({job}, timeout=self._frame_period)
-            if not job.done():
-                self._publish_all()
+            self._publish_if_due(self._clock())
+            until_due = self._next_frame - self._clock()
+            await asyncio.wait({job}, timeout=min(self._frame_period, max(0.0, until_due)))
         return job.result()
 
     # ----------------------------------------------------------------------------- commands

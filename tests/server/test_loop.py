@@ -7,6 +7,7 @@ time of each tick is chosen by the test.
 import asyncio
 import math
 import random
+import threading
 from typing import Any
 
 import pytest
@@ -17,6 +18,7 @@ from server.commands import (
     Pause,
     Resume,
     SetGyroDrift,
+    SetPath,
     SetSpeed,
     Step,
 )
@@ -25,7 +27,7 @@ from server.hub import Hub
 from server.loop import SimClock, SimLoop
 from server.schemas import TelemetryFrame, server_frame_adapter
 from server.settings import ServerSettings
-from twin import GyroDrift, TwinConfig
+from twin import GyroDrift, PathConfig, Twin, TwinConfig
 
 
 class FakeClock:
@@ -241,5 +243,63 @@ def test_frames_report_the_drift_the_twin_has() -> None:
         await loop.execute(ClearGyroDrift())
         assert not loop.faults_info().gyro_drift.active
         assert loop.faults_info().gyro_drift.since_t_s is None
+
+    asyncio.run(body())
+
+
+def test_frames_during_a_build_keep_the_streams_instants() -> None:
+    """While a change's twins are built the twins stand still and the frames go on, at the
+    instants of the stream's schedule: one each time the wall clock passes the next instant,
+    none while it stands before it, however long the build takes in real time."""
+
+    async def body() -> None:
+        building = threading.Event()
+        release = threading.Event()
+
+        def factory(config: TwinConfig, seed: int) -> Twin:
+            twin = Twin(config, seed=seed)
+            if config.path.preset == "curve":
+                building.set()
+                release.wait(30)
+            return twin
+
+        clock = FakeClock()
+        settings = ServerSettings(tick_rate_hz=50.0, stream_rate_hz=50.0)
+        hub = Hub(telemetry_slots=2, event_slots=1000)
+        loop = SimLoop(
+            settings, TwinConfig(), hub, EventLog(1000), clock=clock, twin_factory=factory
+        )
+        published: list[float] = []
+        loop.add_tap(
+            lambda frame, _text: (
+                published.append(clock.now) if isinstance(frame, TelemetryFrame) else None
+            )
+        )
+        await loop.start(run=False)
+        clock.now += 0.001
+        await loop.tick(clock.now)  # the frame of the instant the loop started at; next: +20 ms
+
+        async def until(count: int) -> None:
+            deadline = asyncio.get_running_loop().time() + 20.0
+            while len(published) < count:
+                assert asyncio.get_running_loop().time() < deadline, published
+                await asyncio.sleep(0.005)
+
+        change = asyncio.ensure_future(loop.execute(SetPath(path=PathConfig(preset="curve"))))
+        try:
+            while not building.is_set():
+                await asyncio.sleep(0.005)
+            before = len(published)
+            # Ten of the stream's periods of real time, the wall clock before the next instant.
+            await asyncio.sleep(10 / settings.stream_rate_hz)
+            assert len(published) == before
+            for instant in (1, 2, 3):
+                clock.now = 1000.0 + 0.020 * instant + 0.001
+                await until(before + instant)
+            assert len(published) == before + 3
+        finally:
+            release.set()
+            await change
+        assert loop.path_info.preset == "curve"
 
     asyncio.run(body())
