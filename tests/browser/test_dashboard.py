@@ -12,6 +12,9 @@ def open_dashboard(service: Service, page: Any) -> None:
     page.goto(service.base + "/")
     page.wait_for_function("document.getElementById('conn').textContent === 'live'")
     page.wait_for_function(f"{SIM_TIME} > 0")
+    # The simulated time can come before the mode (GET /api/sim answers first, or a status
+    # frame): until the mode is shown the switches stand as the HTML has them, unchecked.
+    page.wait_for_function("document.getElementById('mode-toggle').dataset.mode !== undefined")
 
 
 def test_loads_streams_and_toggles_the_mode(service: Service, page: Any) -> None:
@@ -33,6 +36,7 @@ def test_loads_streams_and_toggles_the_mode(service: Service, page: Any) -> None
 
 def test_a_switch_changes_one_improvement(service: Service, page: Any) -> None:
     open_dashboard(service, page)
+    assert page.is_checked("#sw-nail_correction")  # the improved mode, as the page shows it
     page.uncheck("#sw-nail_correction")
     wait_for(lambda: service.get("/api/mode")["nail_correction"] is False, what="nails off")
     assert service.get("/api/mode")["name"] == "custom"
