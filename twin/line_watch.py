@@ -57,7 +57,6 @@ class LineWatch:
         "response",
         "since_t_s",
         "state",
-        "window_open",
     )
 
     def __init__(
@@ -80,8 +79,12 @@ class LineWatch:
         self.cross_sigma_m = 0.0
         self.since_t_s = 0.0
         self.response = "none"
-        self.window_open = False
         self._window_fixes_left = 0
+
+    @property
+    def window_open(self) -> bool:
+        """A fresh fix window waits for its fixes."""
+        return self._window_fixes_left > 0
 
     @property
     def lost_by_sigma_m(self) -> float:
@@ -106,7 +109,6 @@ class LineWatch:
     def switch_off(self, t: float, estimate: Pose) -> None:
         """The nail correction is off: no line to keep."""
         self.missed_in_row = 0
-        self.window_open = False
         self._window_fixes_left = 0
         self.response = "none"
         self._enter(OFF, t, "nail correction off", estimate)
@@ -114,7 +116,6 @@ class LineWatch:
     def open_window(self, t: float, estimate: Pose, reason: str) -> None:
         """A fresh fix window: ``degraded`` until its first :data:`WINDOW_FIXES` fixes."""
         self.missed_in_row = 0
-        self.window_open = True
         self._window_fixes_left = WINDOW_FIXES
         self._enter(DEGRADED, t, reason, estimate)
 
@@ -123,7 +124,6 @@ class LineWatch:
         self.missed_in_row = 0
         if self.window_open:
             self._window_fixes_left -= 1
-            self.window_open = self._window_fixes_left > 0
         self.response = "none"
         self.judge(t, estimate, "nail fix applied")
 
@@ -134,7 +134,6 @@ class LineWatch:
 
     def give_up(self, t: float, estimate: Pose, reason: str) -> None:
         """The search found no line: stop with the alarm raised."""
-        self.window_open = False
         self._window_fixes_left = 0
         self.response = "stop"
         self.missed_in_row = max(self.missed_in_row, self._lost_after)
@@ -169,8 +168,7 @@ class LineWatch:
             state = LOCKED
             why = reason or "σ across the path back within the bar's reach"
         if state == LOST:
-            self.window_open = False  # a window that ends as lost is over
-            self._window_fixes_left = 0
+            self._window_fixes_left = 0  # a window that ends as lost is over
         if state == LOST and self.state != LOST:
             self.response = self._lost_response
         elif state != LOST and self.response != "sweep":
