@@ -1095,16 +1095,15 @@ $("mode-toggle").addEventListener("click", act(async () => {
 SWITCHES.forEach((key) => {
   $(`sw-${key}`).addEventListener("change", act(async () => {
     state.modeChanges += 1;
-    let answer;
+    let answer = null;
     try {
       answer = await api("PUT", "/api/mode", { [key]: $(`sw-${key}`).checked });
-    } catch (err) {
+    } finally {
       state.modeChanges -= 1;
-      if (state.mode) renderMode(state.mode); // put the switch back where the twin is
-      throw err;
+      // The answer, or on a failure the twin's mode as last known: the switch goes back.
+      const shown = answer || state.mode;
+      if (shown) renderMode(shown);
     }
-    state.modeChanges -= 1;
-    renderMode(answer);
   }));
 });
 $("btn-pause").addEventListener("click", act(async () => renderSimStatus(await api("POST", "/api/sim/pause"))));
