@@ -928,8 +928,8 @@ class Calibrator:
                 self.warnings.append(
                     f"{row['label']} ({what}): {row['predicted_stopped']} of the twin's "
                     f"{row['seeds']} runs stop before the end, {row['stopped']} of the target's "
-                    f"{row['runs']} (Fisher p = {row['p_value']:.2g}): the fitted twin does not "
-                    "and the vehicle do not lose their line alike"
+                    f"{row['runs']} (Fisher p = {row['p_value']:.2g}): the fitted twin and the "
+                    "vehicle do not lose their line alike"
                 )
         return rows
 

@@ -80,10 +80,8 @@ class Prediction:
 
     @property
     def incomplete(self) -> int:
-        """Runs that did not finish (a table's row has two observations per run)."""
-        if self.completed is None:
-            return 0
-        return int((~self.completed[:, ::2]).sum())
+        """Runs that did not finish, over all rows."""
+        return sum(self.stopped_per_row)
 
     @property
     def stopped_per_row(self) -> tuple[int, ...]:
