@@ -20,8 +20,18 @@ under-confident. Three estimates are tested:
   nail navigation keeps (:class:`twin.fix_filter.FixFilter`; n = 3). The twin keeps that
   covariance with its nail navigation only, and it is read from there; a twin without it
   reports the test as not done.
+
+**The readings against their own σ.** Each nail reading the navigation weighs carries its σ,
+√R (``reading_sigma_m`` of the nail event: the bar, its calibration, the floor and the nail's
+placement). Against the truth the reading's error is e_r = Δd − d, d the nail's true offset in
+the bar frame; the placement is no part of that error, so e_r is set against
+σ_r² = R − σ_p² (σ_p the map's placement σ). By |Δd| read, the readings' mean z² = e_r²/σ_r²
+(1 when R is honest), and the share beyond 3σ_r (0.27 % of a Gaussian). The innovations too: the
+normalised innovation squared (NIS) y²/S, S = H·P·Hᵀ + R, of every reading weighed, is what the
+vehicle itself could check on line (1 on average when P and R are honest together).
 """
 
+import itertools
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -43,6 +53,8 @@ DURATION_S = 28.0
 CONFIDENCE = 0.95
 
 
+#: Bins of |Δd| read for the readings' table, m (the last open); clipped readings apart.
+READING_BINS_M = (0.0, 0.005, 0.010, 0.015, 0.020)
 #: The states of each test, n of the χ²(n·M) bounds.
 DOF = {"heading": 1, "cross_path": 1, "pose": 3}
 #: The NeesRun series of each test.
@@ -67,6 +79,13 @@ class NeesRun:
     pose: FloatArray
     cross_error_m: FloatArray
     cross_sigma_m: FloatArray
+    #: One row per reading weighed: Δd read, the true offset, √R, the innovation, its σ and
+    #: whether it was clipped (1) or not (0).
+    readings: FloatArray
+
+
+#: The columns of :attr:`NeesRun.readings`.
+READ_DELTA_D, READ_TRUE, READ_SIGMA, READ_INNOVATION, READ_INNOVATION_SIGMA, READ_CLIPPED = range(6)
 
 
 def _pose_covariance(twin: Twin) -> FloatArray | None:
@@ -87,8 +106,21 @@ def nees_run(config: TwinConfig, seed: int, duration_s: float = DURATION_S) -> N
     columns: dict[str, list[float]] = {
         name: [] for name in ("t", "heading", "error", "sigma", "cross", "pose", "ce", "cs")
     }
+    readings: list[tuple[float, float, float, float, float, float]] = []
     for _ in range(steps):
         snap = twin.advance(chunk)
+        readings.extend(
+            (
+                event.delta_d_m,
+                event.true_bar_offset_m,
+                event.reading_sigma_m,
+                event.innovation_m,
+                event.innovation_sigma_m,
+                1.0 if event.kind == "clipped" else 0.0,
+            )
+            for event in snap.nail_events
+            if event.decision != "unused"
+        )
         e = math.remainder(snap.filtered_yaw_rad - snap.true_yaw_rad, math.tau)
         p = snap.filter.p_heading_rad2
         columns["t"].append(snap.t_s)
@@ -136,7 +168,48 @@ def nees_run(config: TwinConfig, seed: int, duration_s: float = DURATION_S) -> N
         pose=arrays["pose"],
         cross_error_m=arrays["ce"],
         cross_sigma_m=arrays["cs"],
+        readings=np.asarray(readings, dtype=float).reshape(-1, 6),
     )
+
+
+def reading_consistency(runs: list[NeesRun], placement_sigma_m: float) -> dict[str, Any]:
+    """The readings of ``runs`` against their own σ (see the module's docstring), by |Δd|
+    read (clipped readings apart), and the NIS of all of them."""
+    rows = np.vstack([r.readings for r in runs])
+    clipped = rows[:, READ_CLIPPED] > 0.5
+    error = rows[:, READ_DELTA_D] - rows[:, READ_TRUE]
+    sigma2 = rows[:, READ_SIGMA] ** 2 - placement_sigma_m**2
+    usable = np.isfinite(error) & (sigma2 > 0.0)
+    magnitude = np.abs(rows[:, READ_DELTA_D])
+    edges = [*READING_BINS_M, math.inf]
+    bins: list[dict[str, Any]] = []
+    groups = [
+        (f"{1000 * lo:g}–{1000 * hi:g} mm" if math.isfinite(hi) else f"≥ {1000 * lo:g} mm", m)
+        for lo, hi in itertools.pairwise(edges)
+        for m in [usable & ~clipped & (magnitude >= lo) & (magnitude < hi)]
+    ]
+    groups.append(("clipped", usable & clipped))
+    for label, mask in groups:
+        count = int(np.count_nonzero(mask))
+        entry: dict[str, Any] = {"bin": label, "readings": count}
+        if count:
+            z2 = error[mask] ** 2 / sigma2[mask]
+            entry.update(
+                rms_error_mm=1000.0 * float(np.sqrt(np.mean(error[mask] ** 2))),
+                rms_sigma_mm=1000.0 * float(np.sqrt(np.mean(sigma2[mask]))),
+                mean_z2=float(np.mean(z2)),
+                share_beyond_3_sigma=float(np.mean(z2 > 9.0)),
+            )
+        bins.append(entry)
+    innovation_sigma = rows[:, READ_INNOVATION_SIGMA]
+    weighed = innovation_sigma > 0.0
+    nis = (rows[weighed, READ_INNOVATION] / innovation_sigma[weighed]) ** 2
+    return {
+        "bins": bins,
+        "readings": int(rows.shape[0]),
+        "nis_mean": float(np.mean(nis)) if nis.size else math.nan,
+        "nis_share_beyond_3_sigma": float(np.mean(nis > 9.0)) if nis.size else math.nan,
+    }
 
 
 def bounds(seeds: int, states: int = 1) -> tuple[float, float]:
@@ -221,6 +294,7 @@ def run(ctx: Context) -> Section:
                 entry[state] = {**verdict_of(average_nees, low, high), "states": dof}
                 if entry[state]["reported"]:
                     curves[state][label] = average_nees / dof
+            entry["readings"] = reading_consistency(runs, configs[profile].nails.placement_sigma_m)
             summary[path][profile] = entry
             for state in DOF:
                 v = entry[state]
@@ -306,12 +380,56 @@ def run(ctx: Context) -> Section:
         for path, by_profile_entry in summary.items()
         for profile, e in by_profile_entry.items()
     ]
+    reading_header = [
+        "path",
+        "system",
+        "|Δd| read",
+        "readings",
+        "RMS error / RMS σ, mm",
+        "mean z²",
+        "beyond 3σ",
+    ]
+    reading_rows = [
+        [
+            path,
+            improved_label(profile),
+            b["bin"],
+            str(b["readings"]),
+            f"{b['rms_error_mm']:.2f} / {b['rms_sigma_mm']:.2f}" if b["readings"] else "–",
+            f"{b['mean_z2']:.2f}" if b["readings"] else "–",
+            f"{100 * b['share_beyond_3_sigma']:.1f} %" if b["readings"] else "–",
+        ]
+        for path, by_profile_entry in summary.items()
+        for profile, e in by_profile_entry.items()
+        for b in e["readings"]["bins"]
+    ]
+    nis_rows = [
+        [
+            path,
+            improved_label(profile),
+            str(e["readings"]["readings"]),
+            f"{e['readings']['nis_mean']:.2f}",
+            f"{100 * e['readings']['nis_share_beyond_3_sigma']:.1f} %",
+        ]
+        for path, by_profile_entry in summary.items()
+        for profile, e in by_profile_entry.items()
+    ]
+    nis_header = ["path", "system", "readings weighed", "mean NIS", "beyond 3σ (gated)"]
+    reading_caption = (
+        "each reading's error against the truth over its own σ without the placement "
+        "(z² = e²/(R − σ_p²), 1 when honest), by |Δd| read; and the innovations' NIS y²/S"
+    )
     console = "\n".join(
         [
             f"Consistency: {caption}",
             text_table(header, rows),
             "",
             text_table(size_header, size_rows),
+            "",
+            f"The readings: {reading_caption}",
+            text_table(reading_header, reading_rows),
+            "",
+            text_table(nis_header, nis_rows),
         ]
     )
     md = "\n".join(
@@ -325,6 +443,12 @@ def run(ctx: Context) -> Section:
             "The sizes behind it, over all samples of all seeds:",
             "",
             markdown_table(size_header, size_rows),
+            "",
+            f"The readings, {reading_caption}:",
+            "",
+            markdown_table(reading_header, reading_rows),
+            "",
+            markdown_table(nis_header, nis_rows),
             "",
             *[f"![{name}]({name})" for name in figure_files],
         ]

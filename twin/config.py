@@ -171,6 +171,7 @@ def _paper_profile() -> dict[str, dict[str, Any]]:
             "r_gyro_angle_rad2": noise.r_gyro_angle_rad2,
         },
         "nails": {"heading_fix": False, "drift_learning_gain": 0.0, "learn_scale_factor": False},
+        "nail_navigation": {"reading": "difference"},
     }
 
 

@@ -48,6 +48,19 @@ apart (3.4 gauss at Δd = 0, 4.8 at ±18 mm, but 3.9 at 45 mm and 1.6 at 60 mm),
 calibration also records the sum over the linear range and a reading whose sum disagrees is
 reported out of range.
 
+**The normalised difference (beyond the paper).** A nail's strength and the sensors' height
+over it scale both channels alike, so they move ΔU, and with it eq. 12's Δd, while the ratio
+
+    q = (U1 − U2) / (U1 + U2 − 2·U_mid) = (B1 − B2) / (B1 + B2)
+
+does not see the strength at all, and the height far less (the difference over the sum of a
+position-sensitive pair). q grows with the offset over the whole span where the sum is above
+the detection threshold (0.34 at 10 mm, 0.95 at 25 mm, 1.02 at 40 mm, 1.06 at 50 mm), with no
+far branch that mimics a nearer nail, and hardly changes with the along-track offset (under
+0.1 mm at 2.5 mm along). The same bench sweep gives its table (:meth:`Calibration.ratio_offset`);
+it is flat beyond the extremum of ΔU (0.004 per mm at 35 mm against 0.054 at the centre), so
+the bar's noise weighs more there.
+
 **The nail in reach.** On the vehicle a nail need not be the one the bench calibrated: its moment
 may be m·(1 + ε) and the sensors may pass it δh higher or lower (:mod:`twin.nails`).
 :meth:`SensorBar.over_nail` sets both for the readings that follow; the field of every nail read
@@ -84,6 +97,10 @@ MIN_DIPOLE_DEPTH_M = 0.001
 """The least height of the sensors above a dipole that :meth:`SensorBar.over_nail` sets, m."""
 
 FloatArray = npt.NDArray[np.float64]
+
+RATIO_SMOOTHING_M = 0.0015
+"""Half-width of the span of sweep points each value of the normalised difference's table is
+fitted through, m (:func:`calibrate`)."""
 
 
 class MagnetConfig(FrozenModel):
@@ -579,6 +596,19 @@ class Calibration(FrozenModel):
     sweep_sum_gauss: tuple[float, ...] = Field(
         (), description="Summed field measured at those offsets, gauss."
     )
+    output_mid_v: float = Field(
+        2.5, description="The output at zero field, V: the sum voltage is U1 + U2 − 2·U_mid."
+    )
+    ratio_offsets_m: tuple[float, ...] = Field(
+        (),
+        description=(
+            "Offsets of the sweep where the summed field is above the detection threshold and "
+            "the normalised difference q grows with the offset, m."
+        ),
+    )
+    ratio_values: tuple[float, ...] = Field(
+        (), description="q = ΔU / (U1 + U2 − 2·U_mid) measured at those offsets, increasing."
+    )
 
     @model_validator(mode="after")
     def _profile_matches(self) -> Self:
@@ -588,7 +618,36 @@ class Calibration(FrozenModel):
             raise ValueError("sum profile needs at least two points")
         if not len(self.sweep_offsets_m) == len(self.sweep_delta_u_v) == len(self.sweep_sum_gauss):
             raise ValueError("sweep offsets, ΔU and sums differ in length")
+        if len(self.ratio_offsets_m) != len(self.ratio_values):
+            raise ValueError("ratio offsets and values differ in length")
         return self
+
+    @property
+    def ratio_range_m(self) -> float:
+        """How far to either side the normalised difference's table reaches (the nearer of its
+        two ends; 0 without a table), m."""
+        if not self.ratio_offsets_m:
+            return 0.0
+        return min(abs(self.ratio_offsets_m[0]), abs(self.ratio_offsets_m[-1]))
+
+    def ratio_offset(self, reading: BarReading) -> LateralReading:
+        """Δd from the normalised difference q of one reading, off the sweep's table.
+
+        ``in_range`` when no channel clipped and q lies within the table; otherwise
+        ``clipped`` (the nail beyond the table on the side q says), never ambiguous.
+        """
+        total = reading.u1_v + reading.u2_v - 2.0 * self.output_mid_v
+        ratios = self.ratio_values
+        if len(ratios) < 2 or total <= 0.0:
+            # No sum to divide by: eq. 12's reading still says on which side the nail lies.
+            return LateralReading(
+                delta_d_m=self.delta_d_m(reading.delta_u_v), clipped=True, in_range=False
+            )
+        q = reading.delta_u_v / total
+        d = float(np.interp(q, ratios, self.ratio_offsets_m))
+        inside = ratios[0] <= q <= ratios[-1]
+        clipped = reading.clipped or not inside
+        return LateralReading(delta_d_m=d, clipped=clipped, in_range=not clipped)
 
     @property
     def table_range_m(self) -> float:
@@ -651,11 +710,13 @@ def calibrate(bar: SensorBar, config: MagnetConfig, rng: np.random.Generator) ->
     n = config.calibration_samples_per_point
     du = np.empty_like(offsets_m)
     total = np.empty_like(offsets_m)
+    sum_v = np.empty_like(offsets_m)
     for i, d in enumerate(offsets_m):
         nail = np.array([[0.0, d]])
         readings = [bar.read(nail, config.moment_am2, rng=rng) for _ in range(n)]
         du[i] = sum(r.delta_u_v for r in readings) / n
         total[i] = sum(r.sum_gauss for r in readings) / n
+        sum_v[i] = sum(r.u1_v + r.u2_v - 2.0 * config.output_mid_v for r in readings) / n
 
     best: tuple[float, float, float, float] | None = None
     half_widths = np.unique(np.abs(offsets_m))
@@ -696,7 +757,11 @@ def calibrate(bar: SensorBar, config: MagnetConfig, rng: np.random.Generator) ->
             )
             if not lookalike_seen:
                 unambiguous = float(width)
+    ratio_offsets, ratios = _ratio_table(offsets_m, du, sum_v, total, config)
     return Calibration(
+        output_mid_v=config.output_mid_v,
+        ratio_offsets_m=tuple(float(v) for v in ratio_offsets),
+        ratio_values=tuple(float(v) for v in ratios),
         unambiguous_range_m=unambiguous,
         sweep_offsets_m=tuple(float(v) for v in offsets_m[monotonic]),
         sweep_delta_u_v=tuple(float(v) for v in du[monotonic]),
@@ -709,6 +774,48 @@ def calibrate(bar: SensorBar, config: MagnetConfig, rng: np.random.Generator) ->
         sum_profile_gauss=tuple(float(v) for v in total[inside]),
         sum_tolerance_fraction=config.sum_tolerance_fraction,
     )
+
+
+def _ratio_table(
+    offsets_m: FloatArray,
+    du: FloatArray,
+    sum_v: FloatArray,
+    total: FloatArray,
+    config: MagnetConfig,
+) -> tuple[FloatArray, FloatArray]:
+    """The normalised difference's table: the sweep's offsets and q = ΔU/ΣU, each the value at
+    that offset of a straight line fitted through the sweep's points within
+    ``RATIO_SMOOTHING_M`` of it (beyond the extremum of ΔU, q grows by about one ADC step per
+    sweep step: single points would not rise steadily), grown from the centre while the summed
+    field stays above the detection threshold and q keeps growing."""
+    step = float(offsets_m[1] - offsets_m[0]) if offsets_m.size > 1 else 0.0
+    half = max(round(RATIO_SMOOTHING_M / step), 1) if step > 0.0 else 1
+    detected = total > config.detection_threshold_gauss
+    centre = int(np.argmin(np.abs(offsets_m)))
+    if offsets_m.size < 2 * half + 3 or not detected[centre]:
+        return np.zeros(0), np.zeros(0)
+    q = np.full(offsets_m.size, np.nan)
+    for i in range(half, offsets_m.size - half):
+        window = slice(i - half, i + half + 1)
+        if np.all(detected[window]) and np.all(sum_v[window] > 0.0):
+            x = offsets_m[window] - offsets_m[i]
+            y = du[window] / sum_v[window]
+            # The fitted line's value at x = 0: the mean of y less the slope times the mean of x.
+            slope = float(np.dot(x - x.mean(), y - y.mean()) / np.dot(x - x.mean(), x - x.mean()))
+            q[i] = float(y.mean() - slope * x.mean())
+    if not np.isfinite(q[centre]):
+        return np.zeros(0), np.zeros(0)
+    sign = 1.0 if du[-1] > du[0] else -1.0
+    lo = hi = centre
+    while hi + 1 < q.size and np.isfinite(q[hi + 1]) and sign * (q[hi + 1] - q[hi]) > 0.0:
+        hi += 1
+    while lo > 0 and np.isfinite(q[lo - 1]) and sign * (q[lo] - q[lo - 1]) > 0.0:
+        lo -= 1
+    values = q[lo : hi + 1]
+    offsets = offsets_m[lo : hi + 1]
+    if sign < 0.0:
+        values, offsets = values[::-1], offsets[::-1]
+    return offsets, values
 
 
 def _has_lookalike(

@@ -104,6 +104,7 @@ MIN_MEASURED_TURN_RAD = 0.2
 MIN_SLOPE_FRACTION = 0.05
 
 OnLost = Literal["stop", "sweep", "continue"]
+ReadingMethod = Literal["difference", "normalised"]
 
 
 class NailNavigationConfig(FrozenModel):
@@ -236,6 +237,16 @@ class NailNavigationConfig(FrozenModel):
         le=10.0,
         description="A turn is measured while the gyro turns faster than this, rad/s.",
     )
+    reading: ReadingMethod = Field(
+        "normalised",
+        description=(
+            "How a pass's reading gives the nail's offset. 'difference': eq. 12, Δd = k*·ΔU "
+            "(the paper's), read off the calibration sweep beyond the linear range. "
+            "'normalised' (beyond the paper): the normalised difference q = ΔU/(U1 + U2 − "
+            "2·U_mid) off the sweep's table, blind to the nail's strength, half as sensitive "
+            "to the floor's height and unambiguous out to 43–58 mm (twin.magnets)."
+        ),
+    )
     reading_gain_sigma: float = Field(
         0.05,
         ge=0.0,
@@ -358,7 +369,12 @@ class NailNavigation:
         self._bar_offset = magnets.bar_forward_offset_m
         self._bar_reach2 = magnets.active_window_m**2
         self._active_window = magnets.active_window_m
-        self.reach_m = calibration.table_range_m or calibration.linear_range_m
+        self._normalised = navigation.reading == "normalised" and calibration.ratio_range_m > 0.0
+        self.reach_m = (
+            calibration.ratio_range_m
+            if self._normalised
+            else calibration.table_range_m or calibration.linear_range_m
+        )
         self._detect_range_m = _detection_range(bar, magnets, self.reach_m)
         self._samples: dict[int, _BarSample] = {}
         self._stamp = 0
@@ -635,8 +651,11 @@ class NailNavigation:
 
     def _choose_reading(self, nail_pass: NailPass) -> tuple[_BarSample, LateralReading] | None:
         """The reading of a pass to fix by: over the nail along the track, or at the bar's
-        centre across it (see the module's docstring); the peak of the sum without either."""
+        centre across it (see the module's docstring); the peak of the sum without either.
+        With the normalised difference see :meth:`_normalised_reading`."""
         calibration = self._calibration
+        if self._normalised:
+            return self._normalised_reading(nail_pass)
         readings = [
             (sample, calibration.lateral_offset(sample.reading))
             for sample in self._samples.values()
@@ -666,6 +685,23 @@ class NailNavigation:
         if peak is None:
             return None
         return peak, calibration.lateral_offset(nail_pass.reading)
+
+    def _normalised_reading(self, nail_pass: NailPass) -> tuple[_BarSample, LateralReading] | None:
+        """The reading of a pass by the normalised difference: at the peak of the summed field
+        (over a pass along the track the bar is then over the nail, with the strongest field
+        and so the least noise in q), or for a pass across the bar the reading nearest its
+        centre, where q's slope is steepest."""
+        calibration = self._calibration
+        readings = [
+            (sample, calibration.ratio_offset(sample.reading)) for sample in self._samples.values()
+        ]
+        across = self._across_centre(readings)
+        if across is not None:
+            return across
+        peak = self._samples.get(int(nail_pass.stamp))
+        if peak is None:
+            return None
+        return peak, calibration.ratio_offset(peak.reading)
 
     def _across_centre(
         self, readings: list[tuple[_BarSample, LateralReading]]
@@ -740,7 +776,9 @@ class NailNavigation:
         # watched from there and reported missed.
         self._watched[nail_id] = True
         kind = "ambiguous" if lateral.ambiguous else "read"
-        if math.isfinite(usable):
+        if math.isfinite(usable) and self._normalised:
+            variance = self._reading_variance.normalised(delta_d, sample.reading)
+        elif math.isfinite(usable):
             variance = self._reading_variance(lateral, delta_d)
         else:
             # Beyond the bar's range the reading still says on which side the nail lies and
@@ -775,7 +813,19 @@ class NailNavigation:
         )
         self._suspect = not result.applied
         if not result.applied:
-            self._event(t, kind, nail_id, nail_x, nail_y, delta_d, before, estimate, sample, result)
+            self._event(
+                t,
+                kind,
+                nail_id,
+                nail_x,
+                nail_y,
+                delta_d,
+                before,
+                estimate,
+                sample,
+                result,
+                variance,
+            )
             line.passed_without_fix(t, before, "gated")
             return
         dx, dy = result.correction[:2]
@@ -794,6 +844,7 @@ class NailNavigation:
             estimate,
             sample,
             result,
+            variance,
             correction=dx * -s + dy * c,
             heading_correction=heading_correction,
         )
@@ -856,6 +907,7 @@ class NailNavigation:
         estimate: NavigationEstimate,
         sample: _BarSample,
         result: FixUpdate | None = None,
+        reading_variance: float = 0.0,
         correction: float = 0.0,
         heading_correction: float = 0.0,
     ) -> None:
@@ -876,6 +928,7 @@ class NailNavigation:
                 decision="unused" if result is None else "applied" if result.applied else "gated",
                 innovation_m=0.0 if result is None else result.innovation,
                 innovation_sigma_m=0.0 if result is None else result.sigma,
+                reading_sigma_m=0.0 if result is None else math.sqrt(reading_variance),
                 cross_sigma_m=math.sqrt(
                     max(fixes.across_variance(estimate.yaw, self._bar_offset), 0.0)
                 ),
@@ -891,7 +944,8 @@ class _ReadingVariance:
 
     R is the sum of
 
-    - the ΔU noise through k*: σ_ΔU² = 2·(G·σ_n)² + 2·LSB²/12, (k*·σ_ΔU)²;
+    - the ΔU noise through k*: σ_ΔU² = 2·G²·(σ_n² + σ_w²) + 2·LSB²/12 (the read noise and the
+      drives' interference of both channels, and the ADC step), (k*·σ_ΔU)²;
     - the calibration fit's largest residual as a uniform error, r_max²/3;
     - the nails' placement, σ_p²;
     - the error of k* and of the sweep's table for a nail and a floor that are not the bench's:
@@ -920,6 +974,14 @@ class _ReadingVariance:
     budget's 2 mm and 2 %), computed once on a grid of |d_r| from the bar's own dipole model (the
     sensors' spacing and depth, :mod:`twin.magnets`) and interpolated. The ideal budget
     (identical nails, a flat floor) gives 0, leaving ``reading_gain_sigma`` alone.
+
+    **The normalised difference** (:meth:`normalised`). q = ΔU/ΣU, ΣU = U1 + U2 − 2·U_mid; the
+    two channels' noises are alike and independent, so ΔU's and ΣU's are uncorrelated, each of
+    variance σ_ΔU², and σ_q² = σ_ΔU²·(1 + q²)/ΣU². R is the nails' placement σ_p², the noise
+    over the table's slope (σ_q/|dq/dd|)², and the larger of (``reading_gain_sigma``·Δd)² and
+    σ_table²(Δd) worked out as above on q's curve: the strength cancels in q, the floor's
+    height does not (0.4 mm at 5 mm, 1.7 mm at 20 mm, 2.8 mm at 35 mm, 1.4 mm at 55 mm with
+    2 mm).
     """
 
     __slots__ = (
@@ -929,6 +991,11 @@ class _ReadingVariance:
         "_du_noise",
         "_gain_var",
         "_offsets",
+        "_output_mid",
+        "_ratio_offsets",
+        "_ratio_slopes",
+        "_ratio_table_offsets",
+        "_ratio_table_var",
         "_slopes",
         "_table_offsets",
         "_table_var",
@@ -945,7 +1012,8 @@ class _ReadingVariance:
         g = magnets.output_v_per_gauss
         lsb = magnets.adc_lsb_v
         self._du_noise = math.sqrt(
-            2.0 * (g * magnets.noise_sigma_gauss) ** 2 + 2.0 * lsb * lsb / 12.0
+            2.0 * g * g * (magnets.noise_sigma_gauss**2 + magnets.drive_noise_gauss**2)
+            + 2.0 * lsb * lsb / 12.0
         )
         k = abs(calibration.k_star_m_per_v)
         self._base_var = (
@@ -969,10 +1037,39 @@ class _ReadingVariance:
         self._table_offsets, self._table_var = _table_error_variance(
             magnets, nails.strength_sigma, nails.floor_height_sigma_m
         )
+        self._output_mid = calibration.output_mid_v
+        ratio_offsets = np.asarray(calibration.ratio_offsets_m, dtype=float)
+        if ratio_offsets.size >= 3:
+            self._ratio_offsets = ratio_offsets
+            self._ratio_slopes = np.abs(
+                np.gradient(np.asarray(calibration.ratio_values, dtype=float), ratio_offsets)
+            )
+        else:
+            self._ratio_offsets = np.array([-1.0, 1.0])
+            self._ratio_slopes = np.ones(2)
+        self._ratio_table_offsets, self._ratio_table_var = _table_error_variance(
+            magnets, nails.strength_sigma, nails.floor_height_sigma_m, normalised=True
+        )
 
     def table_error_sigma_m(self, delta_d_m: float) -> float:
         """σ_table of a table reading at ``delta_d_m`` (see the class's docstring), m."""
         return math.sqrt(float(np.interp(abs(delta_d_m), self._table_offsets, self._table_var)))
+
+    def normalised(self, delta_d_m: float, reading: BarReading) -> float:
+        """R of a reading of the normalised difference at ``delta_d_m`` (within its table)."""
+        total = reading.u1_v + reading.u2_v - 2.0 * self._output_mid
+        q = reading.delta_u_v / total if total > 0.0 else 0.0
+        slopes = self._ratio_slopes
+        slope = max(
+            float(np.interp(delta_d_m, self._ratio_offsets, slopes)),
+            MIN_SLOPE_FRACTION * float(slopes[slopes.size // 2]),
+        )
+        noise = self._du_noise * math.sqrt(1.0 + q * q) / max(total, self._du_noise)
+        table_var = float(
+            np.interp(abs(delta_d_m), self._ratio_table_offsets, self._ratio_table_var)
+        )
+        gain_var = self._gain_var * delta_d_m * delta_d_m
+        return self.placement_var + (noise / slope) ** 2 + max(gain_var, table_var)
 
     def __call__(self, lateral: LateralReading, delta_d_m: float) -> float:
         gain_var = self._gain_var * delta_d_m * delta_d_m
@@ -993,10 +1090,14 @@ TABLE_ERROR_GRID_M = np.linspace(0.0, 0.06, 601)
 
 
 def _table_error_variance(
-    magnets: MagnetConfig, strength_sigma: float, height_sigma_m: float
+    magnets: MagnetConfig,
+    strength_sigma: float,
+    height_sigma_m: float,
+    normalised: bool = False,
 ) -> tuple[FloatArray, FloatArray]:
     """σ_table² of a table reading on a grid of |Δd| (:class:`_ReadingVariance`): the grid, up
-    to the nominal curve's extremum, and the variance at each point, m²."""
+    to the nominal curve's extremum, and the variance at each point, m²; of ΔU, or with
+    ``normalised`` of q = ΔU/ΣU."""
 
     def delta_u(d: FloatArray, moment_scale: float, height_offset_m: float) -> FloatArray:
         depth = magnets.dipole_depth_m + height_offset_m
@@ -1004,6 +1105,8 @@ def _table_error_variance(
         moment = magnets.moment_am2 * moment_scale
         b1 = dipole_field_z_tesla(0.0, d - left, depth, moment)
         b2 = dipole_field_z_tesla(0.0, d - right, depth, moment)
+        if normalised:
+            return np.asarray((b1 - b2) / (b1 + b2), dtype=float)
         return np.asarray(b1 - b2, dtype=float)
 
     grid = TABLE_ERROR_GRID_M

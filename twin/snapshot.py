@@ -65,8 +65,9 @@ class NailEvent:
     (nothing to weigh: unmatched, missed). ``read``, ``ambiguous`` and ``clipped`` readings are
     each ``applied`` or ``gated``. ``innovation_m`` is how far across the
     heading the reading puts the bar from where the estimate had it, ``innovation_sigma_m``
-    the σ expected of that (estimate and reading together), both zero when unused;
-    ``cross_sigma_m`` and ``heading_sigma_rad`` are the estimate's 1σ across the heading at the
+    the σ expected of that (estimate and reading together), ``reading_sigma_m`` the reading's
+    own part of it, √R (the bar, its calibration, the floor and the nail's placement), all
+    zero when unused; ``cross_sigma_m`` and ``heading_sigma_rad`` are the estimate's 1σ across the heading at the
     bar and of its heading after the event.
     """
 
@@ -84,6 +85,7 @@ class NailEvent:
     decision: str = "unused"
     innovation_m: float = 0.0
     innovation_sigma_m: float = 0.0
+    reading_sigma_m: float = 0.0
     cross_sigma_m: float = 0.0
     heading_sigma_rad: float = 0.0
 

@@ -145,6 +145,8 @@ def test_the_gain_weighs_the_estimate_against_the_reading() -> None:
     assert 0.2 < gain < 0.9
     # The innovation's σ holds the estimate's and the reading's together: more than either.
     assert event.innovation_sigma_m > event.cross_sigma_m
+    # Of which the reading's own, √R: S = H·P·Hᵀ + R.
+    assert 0.0 < event.reading_sigma_m < event.innovation_sigma_m
     assert abs(run.estimate.y) > 0.2 * 0.002
 
 
@@ -201,7 +203,7 @@ def test_a_reading_far_from_any_map_nail_is_unmatched() -> None:
     (event,) = run.drive(0.8)
     assert event.kind == "unmatched" and event.nail_id == -1
     assert event.decision == "unused" and event.innovation_m == 0.0
-    assert event.correction_m == 0.0
+    assert event.reading_sigma_m == 0.0 and event.correction_m == 0.0
     assert run.estimate.y == 0.3
     assert run.nails.line_status().missed_in_row == 1
 
