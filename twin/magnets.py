@@ -51,9 +51,11 @@ reported out of range.
 **The normalised difference (beyond the paper).** A nail's strength and the sensors' height
 over it scale both channels alike, so they move ΔU, and with it eq. 12's Δd, while the ratio
 
-    q = (U1 − U2) / (U1 + U2 − 2·U_mid) = (B1 − B2) / (B1 + B2)
+    q = (U1 − U1₀ − (U2 − U2₀)) / (U1 − U1₀ + U2 − U2₀) = (B1 − B2) / (B1 + B2),
 
-does not see the strength at all, and the height far less (the difference over the sum of a
+each channel taken beyond its zero U_i₀ (its output with no nail near, read on the bench: the
+channels' offsets would otherwise weigh more in q the weaker the field), does not see the
+strength at all, and the height far less (the difference over the sum of a
 position-sensitive pair). q grows with the offset over the whole span where the sum is above
 the detection threshold (0.34 at 10 mm, 0.95 at 25 mm, 1.02 at 40 mm, 1.06 at 50 mm), with no
 far branch that mimics a nearer nail, and hardly changes with the along-track offset (under
@@ -244,6 +246,14 @@ class MagnetConfig(FrozenModel):
         ge=1,
         le=10_000,
         description="Readings averaged at each calibration offset (assumed).",
+    )
+    zero_samples: int = Field(
+        100,
+        ge=1,
+        le=100_000,
+        description="Readings averaged on the bench, with no nail near, for each channel's zero "
+        "output (one second at 100 Hz, assumed): the normalised difference is taken of the "
+        "fields beyond it.",
     )
     linearity_tolerance_m: float = Field(
         0.0005,
@@ -596,8 +606,11 @@ class Calibration(FrozenModel):
     sweep_sum_gauss: tuple[float, ...] = Field(
         (), description="Summed field measured at those offsets, gauss."
     )
-    output_mid_v: float = Field(
-        2.5, description="The output at zero field, V: the sum voltage is U1 + U2 − 2·U_mid."
+    zero_u1_v: float = Field(
+        2.5, description="Channel 1's output with no nail near (its zero), V, on the bench."
+    )
+    zero_u2_v: float = Field(
+        2.5, description="Channel 2's output with no nail near (its zero), V, on the bench."
     )
     ratio_offsets_m: tuple[float, ...] = Field(
         (),
@@ -607,7 +620,12 @@ class Calibration(FrozenModel):
         ),
     )
     ratio_values: tuple[float, ...] = Field(
-        (), description="q = ΔU / (U1 + U2 − 2·U_mid) measured at those offsets, increasing."
+        (),
+        description="q = (U1 − U1₀ − U2 + U2₀) / (U1 − U1₀ + U2 − U2₀), each channel beyond its "
+        "zero, measured at those offsets, increasing.",
+    )
+    ratio_sum_gauss: tuple[float, ...] = Field(
+        (), description="Summed field measured at those offsets, gauss."
     )
 
     @model_validator(mode="after")
@@ -618,8 +636,8 @@ class Calibration(FrozenModel):
             raise ValueError("sum profile needs at least two points")
         if not len(self.sweep_offsets_m) == len(self.sweep_delta_u_v) == len(self.sweep_sum_gauss):
             raise ValueError("sweep offsets, ΔU and sums differ in length")
-        if len(self.ratio_offsets_m) != len(self.ratio_values):
-            raise ValueError("ratio offsets and values differ in length")
+        if not len(self.ratio_offsets_m) == len(self.ratio_values) == len(self.ratio_sum_gauss):
+            raise ValueError("ratio offsets, values and sums differ in length")
         return self
 
     @property
@@ -630,20 +648,30 @@ class Calibration(FrozenModel):
             return 0.0
         return min(abs(self.ratio_offsets_m[0]), abs(self.ratio_offsets_m[-1]))
 
+    def beyond_zero(self, reading: BarReading) -> tuple[float, float]:
+        """The difference and the sum of the two channels' outputs beyond their zeros, V."""
+        u1 = reading.u1_v - self.zero_u1_v
+        u2 = reading.u2_v - self.zero_u2_v
+        return u1 - u2, u1 + u2
+
+    def ratio_sum_gauss_at(self, delta_d_m: float) -> float:
+        """Summed field the sweep measured at this offset over the ratio table, gauss."""
+        return float(np.interp(delta_d_m, self.ratio_offsets_m, self.ratio_sum_gauss))
+
     def ratio_offset(self, reading: BarReading) -> LateralReading:
         """Δd from the normalised difference q of one reading, off the sweep's table.
 
         ``in_range`` when no channel clipped and q lies within the table; otherwise
         ``clipped`` (the nail beyond the table on the side q says), never ambiguous.
         """
-        total = reading.u1_v + reading.u2_v - 2.0 * self.output_mid_v
+        difference, total = self.beyond_zero(reading)
         ratios = self.ratio_values
         if len(ratios) < 2 or total <= 0.0:
             # No sum to divide by: eq. 12's reading still says on which side the nail lies.
             return LateralReading(
                 delta_d_m=self.delta_d_m(reading.delta_u_v), clipped=True, in_range=False
             )
-        q = reading.delta_u_v / total
+        q = difference / total
         d = float(np.interp(q, ratios, self.ratio_offsets_m))
         inside = ratios[0] <= q <= ratios[-1]
         clipped = reading.clipped or not inside
@@ -710,13 +738,19 @@ def calibrate(bar: SensorBar, config: MagnetConfig, rng: np.random.Generator) ->
     n = config.calibration_samples_per_point
     du = np.empty_like(offsets_m)
     total = np.empty_like(offsets_m)
-    sum_v = np.empty_like(offsets_m)
+    u_sum = np.empty_like(offsets_m)
     for i, d in enumerate(offsets_m):
         nail = np.array([[0.0, d]])
         readings = [bar.read(nail, config.moment_am2, rng=rng) for _ in range(n)]
         du[i] = sum(r.delta_u_v for r in readings) / n
         total[i] = sum(r.sum_gauss for r in readings) / n
-        sum_v[i] = sum(r.u1_v + r.u2_v - 2.0 * config.output_mid_v for r in readings) / n
+        u_sum[i] = sum(r.u1_v + r.u2_v for r in readings) / n
+    # Each channel's zero, with the nail taken away.
+    zeros = [bar.read(np.zeros((0, 2)), rng=rng) for _ in range(config.zero_samples)]
+    zero_u1 = sum(r.u1_v for r in zeros) / len(zeros)
+    zero_u2 = sum(r.u2_v for r in zeros) / len(zeros)
+    du_beyond = du - (zero_u1 - zero_u2)
+    sum_v = u_sum - (zero_u1 + zero_u2)
 
     best: tuple[float, float, float, float] | None = None
     half_widths = np.unique(np.abs(offsets_m))
@@ -757,9 +791,11 @@ def calibrate(bar: SensorBar, config: MagnetConfig, rng: np.random.Generator) ->
             )
             if not lookalike_seen:
                 unambiguous = float(width)
-    ratio_offsets, ratios = _ratio_table(offsets_m, du, sum_v, total, config)
+    ratio_offsets, ratios, ratio_sums = _ratio_table(offsets_m, du_beyond, sum_v, total, config)
     return Calibration(
-        output_mid_v=config.output_mid_v,
+        ratio_sum_gauss=tuple(float(v) for v in ratio_sums),
+        zero_u1_v=zero_u1,
+        zero_u2_v=zero_u2,
         ratio_offsets_m=tuple(float(v) for v in ratio_offsets),
         ratio_values=tuple(float(v) for v in ratios),
         unambiguous_range_m=unambiguous,
@@ -782,18 +818,20 @@ def _ratio_table(
     sum_v: FloatArray,
     total: FloatArray,
     config: MagnetConfig,
-) -> tuple[FloatArray, FloatArray]:
-    """The normalised difference's table: the sweep's offsets and q = ΔU/ΣU, each the value at
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The normalised difference's table: the sweep's offsets, q = ΔU/ΣU, each the value at
     that offset of a straight line fitted through the sweep's points within
     ``RATIO_SMOOTHING_M`` of it (beyond the extremum of ΔU, q grows by about one ADC step per
-    sweep step: single points would not rise steadily), grown from the centre while the summed
-    field stays above the detection threshold and q keeps growing."""
+    sweep step: single points would not rise steadily), and the summed field measured there;
+    grown from the centre while the summed field stays above the detection threshold and q keeps
+    growing."""
     step = float(offsets_m[1] - offsets_m[0]) if offsets_m.size > 1 else 0.0
     half = max(round(RATIO_SMOOTHING_M / step), 1) if step > 0.0 else 1
     detected = total > config.detection_threshold_gauss
     centre = int(np.argmin(np.abs(offsets_m)))
+    empty = np.zeros(0)
     if offsets_m.size < 2 * half + 3 or not detected[centre]:
-        return np.zeros(0), np.zeros(0)
+        return empty, empty, empty
     q = np.full(offsets_m.size, np.nan)
     for i in range(half, offsets_m.size - half):
         window = slice(i - half, i + half + 1)
@@ -804,18 +842,18 @@ def _ratio_table(
             slope = float(np.dot(x - x.mean(), y - y.mean()) / np.dot(x - x.mean(), x - x.mean()))
             q[i] = float(y.mean() - slope * x.mean())
     if not np.isfinite(q[centre]):
-        return np.zeros(0), np.zeros(0)
+        return empty, empty, empty
     sign = 1.0 if du[-1] > du[0] else -1.0
     lo = hi = centre
     while hi + 1 < q.size and np.isfinite(q[hi + 1]) and sign * (q[hi + 1] - q[hi]) > 0.0:
         hi += 1
     while lo > 0 and np.isfinite(q[lo - 1]) and sign * (q[lo] - q[lo - 1]) > 0.0:
         lo -= 1
-    values = q[lo : hi + 1]
-    offsets = offsets_m[lo : hi + 1]
+    span = slice(lo, hi + 1)
+    values, offsets, sums = q[span], offsets_m[span], total[span]
     if sign < 0.0:
-        values, offsets = values[::-1], offsets[::-1]
-    return offsets, values
+        values, offsets, sums = values[::-1], offsets[::-1], sums[::-1]
+    return offsets, values, sums
 
 
 def _has_lookalike(

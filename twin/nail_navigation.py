@@ -64,7 +64,7 @@ import numpy as np
 import numpy.typing as npt
 from pydantic import Field
 
-from twin.fix_filter import HEADING, SCALE, FixFilter, FixUpdate
+from twin.fix_filter import EX, EY, HEADING, SCALE, FixFilter, FixUpdate
 from twin.frozen import FrozenModel
 from twin.line_watch import LineWatch
 from twin.magnets import (
@@ -98,6 +98,16 @@ SWEEP_SIDE_FRACTION = 0.5
 #: summed field of at least this share of the calibrated one is taken as the nail centred.
 CENTRE_WINDOW_FRACTION = 0.15
 CENTRE_MIN_SUM_FRACTION = 0.7
+#: The normalised difference's reading of a pass is chosen among the readings with at least
+#: this share of the pass's largest summed field (within about 12 mm along of the nail).
+STRONG_SUM_FRACTION = 0.8
+#: A pass whose strong readings' offsets spread more than this moved across the bar, m (a pass
+#: along the track spreads by the bar's noise and by the path's slant across the bar over the
+#: pass, a few tenths of a millimetre to a few millimetres on the curve).
+MOVING_PASS_SPAN_M = 0.005
+#: A reading is matched to a map nail this many σ of the estimate's position away, where
+#: that is farther than the configured association radius.
+ASSOCIATION_SIGMAS = 3.0
 #: The smallest turn whose gyro and encoder angles are weighed against each other, rad.
 MIN_MEASURED_TURN_RAD = 0.2
 #: The flattest calibration slope a table reading is weighed with, as a share of the centre's.
@@ -242,8 +252,8 @@ class NailNavigationConfig(FrozenModel):
         description=(
             "How a pass's reading gives the nail's offset. 'difference': eq. 12, Δd = k*·ΔU "
             "(the paper's), read off the calibration sweep beyond the linear range. "
-            "'normalised' (beyond the paper): the normalised difference q = ΔU/(U1 + U2 − "
-            "2·U_mid) off the sweep's table, blind to the nail's strength, half as sensitive "
+            "'normalised' (beyond the paper): the normalised difference q = ΔU/ΣU of the "
+            "channels beyond their zeros, off the sweep's table, blind to the nail's strength, half as sensitive "
             "to the floor's height and unambiguous out to 43–58 mm (twin.magnets)."
         ),
     )
@@ -376,6 +386,11 @@ class NailNavigation:
             else calibration.table_range_m or calibration.linear_range_m
         )
         self._detect_range_m = _detection_range(bar, magnets, self.reach_m)
+        # A map nail counts as passed, and missed if unread, when the estimated bar comes
+        # within the span where ΔU still grows (about ±30 mm): every nail that close is read,
+        # by either method, while a nail the bar's centre comes near only along the track
+        # (inside the arc the bar swings through in a turn on the spot) never lies under it.
+        self._watch_radius_m = calibration.table_range_m or calibration.linear_range_m
         self._samples: dict[int, _BarSample] = {}
         self._stamp = 0
         self._watched: dict[int, bool] = {}
@@ -687,18 +702,30 @@ class NailNavigation:
         return peak, calibration.lateral_offset(nail_pass.reading)
 
     def _normalised_reading(self, nail_pass: NailPass) -> tuple[_BarSample, LateralReading] | None:
-        """The reading of a pass by the normalised difference: at the peak of the summed field
-        (over a pass along the track the bar is then over the nail, with the strongest field
-        and so the least noise in q), or for a pass across the bar the reading nearest its
-        centre, where q's slope is steepest."""
+        """The reading of a pass by the normalised difference, of those within its table with
+        at least ``STRONG_SUM_FRACTION`` of the pass's largest summed field: where the offsets
+        they read agree within ``MOVING_PASS_SPAN_M`` (a pass along the track), the one at the
+        peak of the sum (the bar over the nail, the least noise in q); where the nail moved
+        across the bar during the pass (a turn on the spot, an oblique pass), the one read
+        nearest the bar's centre, where q's slope is steepest and the along-track offset moves
+        it least (under 0.5 mm within ±25 mm at 20 mm along). The peak of the sum, as read,
+        without any within the table."""
         calibration = self._calibration
-        readings = [
-            (sample, calibration.ratio_offset(sample.reading)) for sample in self._samples.values()
+        samples = self._samples
+        peak = samples.get(int(nail_pass.stamp))
+        strongest = max((sample.reading.sum_gauss for sample in samples.values()), default=0.0)
+        strong = [
+            (sample, lateral)
+            for sample in samples.values()
+            if sample.reading.sum_gauss >= STRONG_SUM_FRACTION * strongest
+            for lateral in [calibration.ratio_offset(sample.reading)]
+            if lateral.in_range
         ]
-        across = self._across_centre(readings)
-        if across is not None:
-            return across
-        peak = self._samples.get(int(nail_pass.stamp))
+        if strong:
+            offsets = [lateral.delta_d_m for _sample, lateral in strong]
+            if max(offsets) - min(offsets) > MOVING_PASS_SPAN_M:
+                return min(strong, key=lambda item: abs(item[1].delta_d_m))
+            return max(strong, key=lambda item: item[0].reading.sum_gauss)
         if peak is None:
             return None
         return peak, calibration.ratio_offset(peak.reading)
@@ -763,7 +790,17 @@ class NailNavigation:
         )
         before = estimate.pose()
         line = self.line
-        if nail_id < 0 or distance > self._config.association_radius_m:
+        fixes = self.fixes
+        # As far as the estimate may be off (a fresh fix window's, say), but never so far
+        # that the next nail along could be taken for this one.
+        radius = min(
+            max(
+                self._config.association_radius_m,
+                ASSOCIATION_SIGMAS * math.hypot(fixes.sigma(EX), fixes.sigma(EY)),
+            ),
+            0.5 * self._config.spacing_m,
+        )
+        if nail_id < 0 or distance > radius:
             self._event(
                 t, "unmatched", -1, math.nan, math.nan, lateral.delta_d_m, before, estimate, sample
             )
@@ -799,7 +836,6 @@ class NailNavigation:
             if sample.odometer_m - self._last_fix_odometer <= gap
             else self._gains_position
         )
-        fixes = self.fixes
         result = fixes.update(
             fixes.across_row(sample.yaw, a),
             innovation,
@@ -859,7 +895,7 @@ class NailNavigation:
         s = math.sin(estimate.yaw)
         bar_x = estimate.x + self._bar_offset * c
         bar_y = estimate.y + self._bar_offset * s
-        reach = self.reach_m
+        reach = self._watch_radius_m
         leave = self._active_window
         nail_map = self._nail_map
         watched = self._watched
@@ -975,7 +1011,8 @@ class _ReadingVariance:
     sensors' spacing and depth, :mod:`twin.magnets`) and interpolated. The ideal budget
     (identical nails, a flat floor) gives 0, leaving ``reading_gain_sigma`` alone.
 
-    **The normalised difference** (:meth:`normalised`). q = ΔU/ΣU, ΣU = U1 + U2 − 2·U_mid; the
+    **The normalised difference** (:meth:`normalised`). q = ΔU/ΣU, both beyond the channels'
+    zeros (:meth:`~twin.magnets.Calibration.beyond_zero`); the
     two channels' noises are alike and independent, so ΔU's and ΣU's are uncorrelated, each of
     variance σ_ΔU², and σ_q² = σ_ΔU²·(1 + q²)/ΣU². R is the nails' placement σ_p², the noise
     over the table's slope (σ_q/|dq/dd|)², and the larger of (``reading_gain_sigma``·Δd)² and
@@ -987,11 +1024,11 @@ class _ReadingVariance:
     __slots__ = (
         "_ambiguous_var",
         "_base_var",
+        "_calibration",
         "_centre_slope",
         "_du_noise",
         "_gain_var",
         "_offsets",
-        "_output_mid",
         "_ratio_offsets",
         "_ratio_slopes",
         "_ratio_table_offsets",
@@ -1037,7 +1074,7 @@ class _ReadingVariance:
         self._table_offsets, self._table_var = _table_error_variance(
             magnets, nails.strength_sigma, nails.floor_height_sigma_m
         )
-        self._output_mid = calibration.output_mid_v
+        self._calibration = calibration
         ratio_offsets = np.asarray(calibration.ratio_offsets_m, dtype=float)
         if ratio_offsets.size >= 3:
             self._ratio_offsets = ratio_offsets
@@ -1057,8 +1094,8 @@ class _ReadingVariance:
 
     def normalised(self, delta_d_m: float, reading: BarReading) -> float:
         """R of a reading of the normalised difference at ``delta_d_m`` (within its table)."""
-        total = reading.u1_v + reading.u2_v - 2.0 * self._output_mid
-        q = reading.delta_u_v / total if total > 0.0 else 0.0
+        difference, total = self._calibration.beyond_zero(reading)
+        q = difference / total if total > 0.0 else 0.0
         slopes = self._ratio_slopes
         slope = max(
             float(np.interp(delta_d_m, self._ratio_offsets, slopes)),

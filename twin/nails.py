@@ -111,7 +111,9 @@ class NailMapConfig(FrozenModel):
         0.10,
         gt=0.0,
         le=1.0,
-        description="A reading is taken as the map nail nearest to where it was read, if this close.",
+        description="A reading is taken as the map nail nearest to where it was read, if this "
+        "close, or within 3σ of the estimate's position where that is farther (a fix window "
+        "opened on an estimate that may be centimetres off), never beyond half the spacing.",
     )
     heading_fix: bool = Field(
         True,

@@ -77,10 +77,13 @@ def test_the_paper_profile_is_the_paper_only() -> None:
     assert paper.nails.heading_fix is False
     assert paper.nails.drift_learning_gain == 0.0
     assert paper.nails.learn_scale_factor is False
+    # Eq. 12's reading of ΔU, not the normalised difference.
+    assert paper.nail_navigation.reading == "difference"
     assert paper.budget == "realistic"
     extended = TwinConfig()
     assert extended.heading_filter.drift_state and extended.nails.heading_fix
-    assert set(PAPER_PROFILE) == {"heading_filter", "nails"}
+    assert extended.nail_navigation.reading == "normalised"
+    assert set(PAPER_PROFILE) == {"heading_filter", "nails", "nail_navigation"}
 
 
 def test_the_paper_q_and_r_come_from_the_sensors() -> None:

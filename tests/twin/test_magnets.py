@@ -487,3 +487,74 @@ def test_the_drives_interference_is_on_the_vehicle_only() -> None:
     assert bench.field_left_gauss == quiet.read([[0.0, 0.0]]).field_left_gauss
     off = SensorBar(config.model_copy(update={"drive_noise_gauss": 0.0}), np.random.default_rng(0))
     assert off.read_near([(0.0, 0.0)], 0.0, 0.0).field_left_gauss == centre
+
+
+# --- the normalised difference ----------------------------------------------------------------
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3, 4])
+def test_the_ratio_table_grows_and_reaches_past_the_extremum(seed: int) -> None:
+    bar = SensorBar(DEFAULT, np.random.default_rng(seed))
+    cal = calibrate(bar, DEFAULT, np.random.default_rng(10_000 + seed))
+    assert np.all(np.diff(cal.ratio_values) > 0.0)
+    assert np.all(np.diff(cal.ratio_offsets_m) > 0.0)
+    # Past the differential's extremum (31 mm), to where the sum nears the threshold.
+    assert cal.ratio_range_m > 0.04
+    assert cal.ratio_range_m > cal.table_range_m + 0.01
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize(
+    ("d_mm", "error_mm", "spread_mm"),
+    # Where q is flat (beyond the extremum) one ADC step is most of a millimetre of offset.
+    [
+        (-45.0, 1.2, 1.8),
+        (-35.0, 0.8, 0.4),
+        (-20.0, 0.5, 0.4),
+        (-5.0, 0.5, 0.4),
+        (0.0, 0.5, 0.4),
+        (5.0, 0.5, 0.4),
+        (20.0, 0.5, 0.4),
+        (35.0, 0.8, 0.4),
+        (45.0, 1.2, 1.8),
+    ],
+)
+def test_the_normalised_difference_reads_any_nail_strength_alike(
+    seed: int, d_mm: float, error_mm: float, spread_mm: float
+) -> None:
+    """A nail 6 % weaker or stronger than the bench's (3σ of the strength tolerance) moves ΔU,
+    and eq. 12's reading with it, by 6 %; q is a ratio of the two channels and does not see it.
+    Beyond the extremum (35, 45 mm) eq. 12 and its table cannot read the nail at all."""
+    d = d_mm / 1000.0
+    readings = []
+    eq12 = []
+    for scale in (0.94, 1.0, 1.06):
+        bar = SensorBar(DEFAULT, np.random.default_rng(seed))
+        cal = calibrate(bar, DEFAULT, np.random.default_rng(10_000 + seed))
+        bar.over_nail(scale, 0.0)
+        reading = bar.read_near([(0.0, d)], 0.0, 0.0)
+        lateral = cal.ratio_offset(reading)
+        assert lateral.in_range and not lateral.ambiguous
+        readings.append(lateral.delta_d_m)
+        eq12.append(cal.lateral_offset(reading))
+        if abs(d) > 0.031:
+            assert not eq12[-1].in_range
+    assert max(abs(r - d) for r in readings) < error_mm / 1000.0
+    assert max(readings) - min(readings) < spread_mm / 1000.0
+    if 0.0 < abs(d) <= cal.linear_range_m:
+        # Eq. 12 reads the strength's share of the offset: 12 % of it from 0.94 to 1.06.
+        assert abs(eq12[2].delta_d_m - eq12[0].delta_d_m) > 0.09 * abs(d)
+
+
+@pytest.mark.parametrize("d_mm", [-20.0, 5.0, 20.0])
+def test_the_channels_zeros_keep_q_right_in_a_weak_field(d_mm: float) -> None:
+    """10–15 mm along the track the field is 10–20 % weaker: the channels' offsets (0.05 gauss,
+    1σ) would move q by their share of it, if they were not taken away first."""
+    d = d_mm / 1000.0
+    bar = SensorBar(
+        DEFAULT.model_copy(update={"offset_sigma_gauss": 0.15}), np.random.default_rng(3)
+    )
+    cal = calibrate(bar, bar.config, np.random.default_rng(4))
+    for along in (0.0, 0.010, 0.015):
+        reading = bar.read_near([(along, d)], 0.0, 0.0)
+        assert abs(cal.ratio_offset(reading).delta_d_m - d) < 0.0006

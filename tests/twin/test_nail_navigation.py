@@ -273,3 +273,19 @@ def test_a_reading_far_out_weighs_less_with_the_realistic_tolerances() -> None:
         assert len(applied) == 1
         corrections.append(abs(applied[0].correction_m))
     assert corrections[1] < corrections[0]
+
+
+@pytest.mark.parametrize("offset_m", [0.025, 0.036, 0.042])
+def test_a_nail_beyond_the_extremum_is_read_by_the_normalised_difference(offset_m: float) -> None:
+    """The bar 25–42 mm to one side of the nail, where ΔU flattens (extremum at 31 mm) and falls
+    again: eq. 12 and its table read it coarsely at best; q reads it to a few millimetres, well
+    within the σ it claims."""
+    normalised = Run(estimate_y=offset_m)
+    (event,) = normalised.drive(0.8, truth_y=offset_m)
+    assert (event.kind, event.decision) == ("read", "applied")
+    assert abs(event.delta_d_m - event.true_bar_offset_m) < min(0.0025, event.reading_sigma_m)
+    difference = Run(estimate_y=offset_m, navigation=NailNavigationConfig(reading="difference"))
+    (event,) = difference.drive(0.8, truth_y=offset_m)
+    assert event.kind in ("clipped", "ambiguous") or abs(
+        event.delta_d_m - event.true_bar_offset_m
+    ) > 2 * abs(normalised.events[0].delta_d_m - normalised.events[0].true_bar_offset_m)
