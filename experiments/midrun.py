@@ -166,13 +166,13 @@ def switch_on(config: TwinConfig, seed: int, switch_s: float) -> SwitchRun:
     )
 
 
-def drift_step(config: TwinConfig, seed: int) -> StepRun:
-    """Drive ``config`` for :data:`STEP_AT_S`, step the gyro's drift by :data:`STEP_DPS` and go
-    on for :data:`STEP_RUN_S`."""
+def drift_step(config: TwinConfig, seed: int, step_dps: float = STEP_DPS) -> StepRun:
+    """Drive ``config`` for :data:`STEP_AT_S`, step the gyro's drift by ``step_dps`` and go on
+    for :data:`STEP_RUN_S`."""
     twin = Twin(config, seed)
     at_step = twin.run_for(STEP_AT_S)
     watch = SilentLossWatch.of(twin)
-    twin.set_gyro_drift(GyroDrift(bias_dps=STEP_DPS))
+    twin.set_gyro_drift(GyroDrift(bias_dps=step_dps))
     chunk = config.rates.guidance_every
     worst = 0.0
     lost = False

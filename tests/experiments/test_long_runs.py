@@ -138,16 +138,15 @@ def test_switched_on_beyond_reach_the_line_is_lost_with_the_alarm() -> None:
 
 
 def test_a_drift_step_keeps_the_line_or_stops_the_vehicle() -> None:
-    """0.5 °/s at t = 15 s on the realistic floor: seeds 0 and 4 keep the line (on seed 4 the
-    nail after the step, 30 mm off, is under-read as 17 mm; weighed with the error the floor's
-    height and the nail's strength give such a reading, it no longer throws the estimate off);
-    on seed 6 the drift is learnt too slowly and the line is lost: the vehicle stops with the
-    alarm raised, within the grace of a silent loss."""
+    """0.5 °/s at t = 15 s on the realistic floor: seeds 0, 4 and 6 keep the line (on seed 6 the
+    nails after the step are read 30–40 mm off, beyond the differential's extremum, which the
+    normalised difference reads); 1 °/s on seed 6 is learnt too slowly and the line is lost:
+    the vehicle stops with the alarm raised, within the grace of a silent loss."""
     config = TwinConfig()
-    for seed in (0, 4):
+    for seed in (0, 4, 6):
         kept = drift_step(config, seed)
         assert not kept.line_lost and kept.max_after_step_m < 0.065
-    lost = drift_step(config, 6)
+    lost = drift_step(config, 6, step_dps=1.0)
     assert lost.line_lost and lost.stopped_by_alarm and not lost.silent_loss
     assert lost.longest_beyond_capture_locked_s < 1.0
 
