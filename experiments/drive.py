@@ -509,6 +509,14 @@ def capture_range_m(twin: Twin) -> float | None:
     return float(value) if value is not None else None
 
 
+def reach_m(twin: Twin) -> float | None:
+    """How far across the sensor bar a nail is read, m, where the twin's nail navigation says
+    (``reach_m``: the span of the reading its profile uses)."""
+    nails = getattr(twin, "_nails", None)
+    value = getattr(nails, "reach_m", None)
+    return float(value) if value is not None else None
+
+
 def _stalled(snap: Snapshot) -> bool | None:
     """Whether the twin reports a stall, where the snapshot says (``stalled``, on the snapshot
     or its line state)."""

@@ -6,7 +6,8 @@ conventional mode on the trapezoid and is switched to the improved mode (of each
 each of :data:`SWITCH_TIMES_S` (or the command's ``--switch-times``). The switch opens a fresh fix window from the estimate as it is
 (:meth:`twin.Twin.set_mode`); the question is whether the first nails take the vehicle back to
 the line. A switch counts against the target only while the vehicle is still within the sensor
-bar's reach of the line (the bar's calibrated range, the table's ±28–30 mm): a vehicle further
+bar's reach of the line (the span of the reading its profile uses: eq. 12's table, ±28–30 mm,
+for ``paper``; the normalised difference's, ±43–58 mm, for ``extended``): a vehicle further
 off is past what a nail reading can tell it, and its line state is what matters then. Per run:
 the vehicle's offset from the plan at the switch, the time to the first applied fix, the
 largest offset over the lap (one path length driven) that starts at that fix and over the lap
@@ -30,7 +31,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from experiments import figures
-from experiments.drive import SilentLossWatch
+from experiments.drive import SilentLossWatch, reach_m
 from experiments.output import (
     Context,
     Section,
@@ -114,7 +115,7 @@ def switch_on(config: TwinConfig, seed: int, switch_s: float) -> SwitchRun:
     improved = config.mode
     twin = Twin(config.model_copy(update={"mode": ModeConfig.conventional()}), seed)
     snap = twin.run_for(switch_s)
-    reach = twin.calibration.table_range_m or twin.calibration.linear_range_m
+    reach = reach_m(twin) or twin.calibration.table_range_m or twin.calibration.linear_range_m
     watch = SilentLossWatch.of(twin)
     at_switch = _offset_m(twin, snap)
     twin.set_mode(improved)
