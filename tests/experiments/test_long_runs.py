@@ -132,7 +132,7 @@ def test_switched_on_within_reach_the_vehicle_is_back_within_a_lap() -> None:
 
 
 def test_switched_on_beyond_reach_the_line_is_lost_with_the_alarm() -> None:
-    run = switch_on(TwinConfig(mode=ModeConfig.improved()), 0, 15.0)
+    run = switch_on(TwinConfig(mode=ModeConfig.improved()), 1, 15.0)
     assert not run.in_reach
     assert run.line_lost and run.stopped_by_alarm and not run.silent_loss
 
