@@ -6,10 +6,11 @@ an improvement contributes is how much the mean deviation grows when it alone is
 also given as a share of the whole gap between the improved and the conventional mode (the
 shares need not add up to 100 %: the improvements interact).
 
-Two more rows switch off what the twin does beyond the paper's text, so that the difference
+Three more rows switch off what the twin does beyond the paper's text, so that the difference
 between the twin's and the paper's figures can be traced: the nails fixing position only (no
-heading fix from consecutive nails, no learnt drift rate), and the heading filter as printed in
-the paper (H = [1, 0], its second state unused).
+heading fix from consecutive nails, no learnt drift rate), the heading filter as printed in
+the paper (H = [1, 0], its second state unused), and the nails read by eq. 12's ΔU instead of
+the normalised difference.
 """
 
 from typing import Any
@@ -70,6 +71,16 @@ def variant_configs(base: TwinConfig) -> dict[str, tuple[str, TwinConfig]]:
                 update={
                     "heading_filter": improved.heading_filter.model_copy(
                         update={"drift_state": False}
+                    )
+                }
+            ),
+        ),
+        "nails read by eq. 12": (
+            "beyond the paper's switches: Δd = k*·ΔU, not the normalised difference",
+            improved.model_copy(
+                update={
+                    "nail_navigation": improved.nail_navigation.model_copy(
+                        update={"reading": "difference"}
                     )
                 }
             ),
