@@ -537,7 +537,8 @@ def nail_offsets_in_bar(
 
 @dataclass(frozen=True, slots=True)
 class LateralReading:
-    """Eq. 12 applied to one reading.
+    """Eq. 12 (:meth:`Calibration.lateral_offset`) or the normalised difference
+    (:meth:`Calibration.ratio_offset`) applied to one reading.
 
     ``delta_d_m``: estimated lateral position of the nail in the bar frame, m, positive to the
     vehicle's left. ``clipped``: a channel clipped, or ΔU lies beyond the calibrated linear

@@ -21,6 +21,16 @@ share of the calibrated sum (the peak of a pass along the track), with a small p
 offsets near the centre. Without any such reading the peak of the sum stands (and is reported
 clipped or ambiguous as it reads).
 
+**The normalised difference (beyond the paper; the ``extended`` profile's reading).** With
+``reading: normalised`` a reading gives Δd from q = ΔU/ΣU (:meth:`~twin.magnets.Calibration.
+ratio_offset`), which a nail's strength does not move and which grows with the offset out to
+where the summed field reaches the detection threshold: no far branch, no ambiguity. Of a pass's
+readings with a strong field, the one taken is at the peak of the sum over a pass along the
+track (where they all read alike), or the one nearest the bar's centre where the nail moved
+across the bar (a turn on the spot): q hardly changes with the along-track offset there. R is
+the bar's noise over q's slope, the floor's height through q's curve and the placement
+(:class:`_ReadingVariance`).
+
 **The fix (section 3: "the accumulated error is removed").** With the estimated heading ψ̂ at
 the reading and its left normal n, the reading is matched to the surveyed nail p nearest to where
 it puts the nail (within ``association_radius_m``, else ``unmatched``); the bar's centre then
@@ -253,8 +263,9 @@ class NailNavigationConfig(FrozenModel):
             "How a pass's reading gives the nail's offset. 'difference': eq. 12, Δd = k*·ΔU "
             "(the paper's), read off the calibration sweep beyond the linear range. "
             "'normalised' (beyond the paper): the normalised difference q = ΔU/ΣU of the "
-            "channels beyond their zeros, off the sweep's table, blind to the nail's strength, half as sensitive "
-            "to the floor's height and unambiguous out to 43–58 mm (twin.magnets)."
+            "channels beyond their zeros, off the sweep's table: blind to the nail's strength, "
+            "half as sensitive to the floor's height, and unambiguous out to 43–58 mm "
+            "(twin.magnets)."
         ),
     )
     reading_gain_sigma: float = Field(
@@ -1029,6 +1040,7 @@ class _ReadingVariance:
         "_du_noise",
         "_gain_var",
         "_offsets",
+        "_ratio_centre_slope",
         "_ratio_offsets",
         "_ratio_slopes",
         "_ratio_table_offsets",
@@ -1084,6 +1096,7 @@ class _ReadingVariance:
         else:
             self._ratio_offsets = np.array([-1.0, 1.0])
             self._ratio_slopes = np.ones(2)
+        self._ratio_centre_slope = float(np.interp(0.0, self._ratio_offsets, self._ratio_slopes))
         self._ratio_table_offsets, self._ratio_table_var = _table_error_variance(
             magnets, nails.strength_sigma, nails.floor_height_sigma_m, normalised=True
         )
@@ -1096,10 +1109,9 @@ class _ReadingVariance:
         """R of a reading of the normalised difference at ``delta_d_m`` (within its table)."""
         difference, total = self._calibration.beyond_zero(reading)
         q = difference / total if total > 0.0 else 0.0
-        slopes = self._ratio_slopes
         slope = max(
-            float(np.interp(delta_d_m, self._ratio_offsets, slopes)),
-            MIN_SLOPE_FRACTION * float(slopes[slopes.size // 2]),
+            float(np.interp(delta_d_m, self._ratio_offsets, self._ratio_slopes)),
+            MIN_SLOPE_FRACTION * self._ratio_centre_slope,
         )
         noise = self._du_noise * math.sqrt(1.0 + q * q) / max(total, self._du_noise)
         table_var = float(
