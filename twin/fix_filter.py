@@ -90,7 +90,6 @@ class FixFilter:
         "_g_ex",
         "_g_ey",
         "_g_heading",
-        "_h",
         "_q_across",
         "_q_along",
         "_q_bias",
@@ -111,8 +110,6 @@ class FixFilter:
         q_bias_rad2_per_s3: float,
     ) -> None:
         self.P: FloatArray = np.diag(np.square(np.asarray(sigmas, dtype=float)))
-        # H of a reading across the heading, kept: only the entries that change are set.
-        self._h: FloatArray = np.zeros(STATES)
         self._q_along = q_along_m2_per_m
         self._q_across = q_across_m2_per_m
         self._q_heading = q_heading_rad2_per_s
@@ -161,7 +158,7 @@ class FixFilter:
         """Apply the steps accumulated since the last flush: P = F·P·Fᵀ + Q."""
         if self._dt == 0.0 and self._u == 0.0 and self._w == 0.0:
             return
-        self.P = kernels.covariance_step(
+        kernels.covariance_step(
             self.P,
             self._u,
             self._w,
@@ -179,8 +176,7 @@ class FixFilter:
         """Variance of a point ``lever_m`` ahead of the axle, across the heading ``yaw_rad``,
         m² (the sensor bar's, with the bar's offset as the lever)."""
         self.flush()
-        h = _across_row(self._h, yaw_rad, lever_m)
-        return float(h @ self.P @ h)
+        return kernels.across_variance(self.P, yaw_rad, lever_m)
 
     @staticmethod
     def across_row(yaw_rad: float, lever_m: float) -> FloatArray:

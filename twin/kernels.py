@@ -742,12 +742,12 @@ def covariance_step(
     q_yy: float,
     q_heading: float,
     q_bias: float,
-) -> FloatArray:
-    """F·P·Fᵀ + Q of the fix filter's propagation (:meth:`twin.fix_filter.FixFilter.flush`):
-    F = I but for F[e_x, φ] = u, F[e_y, φ] = w, F[φ, β] = −dt and F[φ, s] = −Δψ_g; Q zero but
-    for its position block (q_xx, q_xy, q_yy) and the heading's and the bias's variances. The
-    products are summed as numpy's ``F @ P @ F.T`` sums them (:func:`_product`), and Q is
-    added to every entry, as ``+ Q`` does, so that the result is that expression's."""
+) -> None:
+    """P = F·P·Fᵀ + Q of the fix filter's propagation (:meth:`twin.fix_filter.FixFilter.flush`),
+    in place: F = I but for F[e_x, φ] = u, F[e_y, φ] = w, F[φ, β] = −dt and F[φ, s] = −Δψ_g; Q
+    zero but for its position block (q_xx, q_xy, q_yy) and the heading's and the bias's
+    variances. The products are summed as numpy's ``F @ P @ F.T`` sums them (:func:`_product`),
+    and Q is added to every entry, as ``+ Q`` does, so that the result is that expression's."""
     F = np.eye(P.shape[0])
     F[0, 2] = u
     F[1, 2] = w
@@ -763,5 +763,25 @@ def covariance_step(
     R = _product(_product(F, P, False), F, True)
     for i in range(R.shape[0]):
         for j in range(R.shape[1]):
-            R[i, j] = R[i, j] + Q[i, j]
-    return R
+            P[i, j] = R[i, j] + Q[i, j]
+
+
+@_compiled
+def across_variance(P: FloatArray, yaw: float, lever: float) -> float:
+    """H·P·Hᵀ of a reading across the heading ``yaw`` at ``lever`` ahead of the axle,
+    H = [−sin ψ, cos ψ, a, 0, 0] (:meth:`twin.fix_filter.FixFilter.across_variance`): H·P
+    summed over the rows in index order with fused multiply-adds from zero, then its product
+    with H the same way, as numpy's ``h @ P @ h`` sums it to rounding (its dot product so, bit
+    for bit)."""
+    n = P.shape[0]
+    h = np.zeros(n)
+    h[0] = -math.sin(yaw)
+    h[1] = math.cos(yaw)
+    h[2] = lever
+    total = 0.0
+    for j in range(n):
+        acc = 0.0
+        for k in range(n):
+            acc = _fma(h[k], P[k, j], acc)
+        total = _fma(acc, h[j], total)
+    return total

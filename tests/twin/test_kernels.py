@@ -93,7 +93,8 @@ def test_the_covariance_step_is_numpy_s_product() -> None:
         Q = np.zeros((5, 5))
         Q[0, 0], Q[0, 1], Q[1, 0], Q[1, 1], Q[2, 2], Q[3, 3] = q[0], q[1], q[1], q[2], q[3], q[4]
         expected = F @ P @ F.T + Q
-        got = kernels.covariance_step(P, u, w, dt, dturn, q[0], q[1], q[2], q[3], q[4])
+        got = P.copy()
+        kernels.covariance_step(got, u, w, dt, dturn, q[0], q[1], q[2], q[3], q[4])
         np.testing.assert_allclose(got, expected, rtol=1e-13, atol=0.0)
 
 
