@@ -115,9 +115,48 @@ class WheelDrive:
     def _tables(self) -> FloatArray:
         return self._fuzzy.tuner._tables
 
-    def _arrays(self) -> tuple[FloatArray, FloatArray, kernels.IntArray, FloatArray]:
-        """What :func:`~twin.kernels.drive_steps` steps of this wheel."""
-        return self._s, self._p, self.encoder._n, self._tables
+    def _keep_in(
+        self,
+        state: FloatArray,
+        state_at: int,
+        params: FloatArray,
+        params_at: int,
+        counts: kernels.IntArray,
+        tables: FloatArray,
+    ) -> None:
+        """Keep this wheel's state from ``state[state_at]`` on and its constants from
+        ``params[params_at]`` on, its encoder's counts in ``counts`` and its tuner's tables in
+        ``tables`` (a drive train's arrays: :class:`DriveTrain`), with the values they hold
+        now."""
+        block = state[state_at : state_at + kernels.WHEEL_STATE]
+        block[:] = self._s
+        self._s = block
+        block = params[params_at : params_at + kernels.WHEEL_PARAMS]
+        block[:] = self._p
+        self._p = block
+        self.motor._keep_in(
+            params, params_at + kernels.WHEEL_P_MOTOR, state, state_at + kernels.WHEEL_MOTOR
+        )
+        self.encoder._keep_in(params, params_at + kernels.WHEEL_P_ENCODER)
+        self._plain._keep_in(
+            params, params_at + kernels.WHEEL_P_PLAIN, state, state_at + kernels.WHEEL_PLAIN
+        )
+        self._fuzzy._keep_in(
+            params, params_at + kernels.WHEEL_P_FUZZY_PID, state, state_at + kernels.WHEEL_FUZZY_PID
+        )
+        tuner = self._fuzzy.tuner
+        tuner._keep_in(params, params_at + kernels.WHEEL_P_TUNER)
+        if self._play is not None:
+            self._play._keep_in(
+                params,
+                params_at + kernels.WHEEL_P_BACKLASH,
+                state,
+                state_at + kernels.WHEEL_BACKLASH,
+            )
+        counts[:] = self.encoder._n
+        self.encoder._n = counts
+        tables[:] = tuner._tables
+        tuner._tables = tables
 
     def state(self) -> WheelState:
         """What the snapshot shows of this wheel."""
@@ -140,24 +179,57 @@ class DriveTrain:
     left wheel, the right wheel, then the vehicle moved by their turns (each wheel's slip the
     next draw of its own stream)."""
 
-    __slots__ = ("_arrays", "_slip", "left", "right", "truth")
+    __slots__ = ("_counts", "_params", "_slip", "_state", "_tables", "left", "right", "truth")
 
     def __init__(self, left: WheelDrive, right: WheelDrive, truth: VehicleTruth) -> None:
         self.left = left
         self.right = right
         self.truth = truth
-        self._arrays = (*left._arrays(), *right._arrays(), *truth._arrays())
+        # One array of each kind for both wheels and the vehicle (laid out in
+        # :mod:`twin.kernels`), so that a compiled call takes few arguments.
+        window = left.encoder._n.size
+        if right.encoder._n.size != window:
+            raise ValueError("the two wheels' encoders must have the same speed window")
+        tables = left._tables
+        if right._tables.shape != tables.shape:
+            raise ValueError("the two wheels' fuzzy tuners must have tables of the same size")
+        self._state: FloatArray = np.zeros(kernels.DRIVE_STATE)
+        self._params: FloatArray = np.zeros(kernels.DRIVE_PARAMS)
+        self._counts: kernels.IntArray = np.zeros((2, window), dtype=np.int64)
+        self._tables: FloatArray = np.zeros((2, *tables.shape))
+        left._keep_in(
+            self._state,
+            kernels.DRIVE_LEFT,
+            self._params,
+            kernels.DRIVE_P_LEFT,
+            self._counts[0],
+            self._tables[0],
+        )
+        right._keep_in(
+            self._state,
+            kernels.DRIVE_RIGHT,
+            self._params,
+            kernels.DRIVE_P_RIGHT,
+            self._counts[1],
+            self._tables[1],
+        )
+        truth._keep_in(self._state, kernels.DRIVE_TRUTH, self._params, kernels.DRIVE_P_TRUTH)
         self._slip = truth.slip_streams
 
     def run(self, steps: int) -> None:
         """Advance ``steps`` base steps."""
         slip_left, slip_right = self._slip
-        arrays = self._arrays
+        state = self._state
+        params = self._params
+        counts = self._counts
+        tables = self._tables
         while steps > 0:
             left, left_index = slip_left.take_block()
             right, right_index = slip_right.take_block()
             count = min(steps, left.size - left_index, right.size - right_index)
-            kernels.drive_steps(count, *arrays, left, left_index, right, right_index)
+            kernels.drive_steps(
+                count, state, params, counts, tables, left, left_index, right, right_index
+            )
             slip_left.skip(count)
             slip_right.skip(count)
             steps -= count

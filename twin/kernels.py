@@ -506,26 +506,40 @@ def truth_move(
 # ---------------------------------------------------------------------------- drive train
 
 
+#: Drive train (:class:`~twin.drive.DriveTrain`), state: the left wheel's, the right wheel's
+#: and the vehicle truth's, one after the other; constants the same way. The wheels' encoder
+#: counts are the rows of one integer array, their tuners' tables the first index of another.
+DRIVE_LEFT, DRIVE_RIGHT, DRIVE_TRUTH = 0, WHEEL_STATE, 2 * WHEEL_STATE
+DRIVE_STATE = DRIVE_TRUTH + TRUTH_STATE
+DRIVE_P_LEFT, DRIVE_P_RIGHT, DRIVE_P_TRUTH = 0, WHEEL_PARAMS, 2 * WHEEL_PARAMS
+DRIVE_PARAMS = DRIVE_P_TRUTH + TRUTH_PARAMS
+
+
 @_compiled
 def drive_steps(
     steps: int,
-    left_state: FloatArray,
-    left_params: FloatArray,
-    left_counts: IntArray,
-    left_tables: FloatArray,
-    right_state: FloatArray,
-    right_params: FloatArray,
-    right_counts: IntArray,
-    right_tables: FloatArray,
-    truth_state: FloatArray,
-    truth_params: FloatArray,
+    state: FloatArray,
+    params: FloatArray,
+    counts: IntArray,
+    tables: FloatArray,
     slip_left: FloatArray,
     slip_left_index: int,
     slip_right: FloatArray,
     slip_right_index: int,
 ) -> None:
-    """``steps`` base steps of the left wheel, the right wheel, and the vehicle they move,
-    each step's slip the next draw of each wheel's stream (from the given indices on)."""
+    """``steps`` base steps of the left wheel, the right wheel, and the vehicle they move (the
+    drive train's arrays, laid out as above), each step's slip the next draw of each wheel's
+    stream (from the given indices on)."""
+    left_state = state[DRIVE_LEFT:DRIVE_RIGHT]
+    right_state = state[DRIVE_RIGHT:DRIVE_TRUTH]
+    truth_state = state[DRIVE_TRUTH:DRIVE_STATE]
+    left_params = params[DRIVE_P_LEFT:DRIVE_P_RIGHT]
+    right_params = params[DRIVE_P_RIGHT:DRIVE_P_TRUTH]
+    truth_params = params[DRIVE_P_TRUTH:DRIVE_PARAMS]
+    left_counts = counts[0]
+    right_counts = counts[1]
+    left_tables = tables[0]
+    right_tables = tables[1]
     for k in range(steps):
         left = wheel_step(left_state, left_params, left_counts, left_tables)
         right = wheel_step(right_state, right_params, right_counts, right_tables)

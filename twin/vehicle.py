@@ -193,9 +193,17 @@ class VehicleTruth:
         """The streams of the left and the right wheel's slip."""
         return self._slip_left, self._slip_right
 
-    def _arrays(self) -> tuple[FloatArray, FloatArray]:
-        """What :func:`~twin.kernels.drive_steps` moves."""
-        return self._s, self._p
+    def _keep_in(
+        self, state: FloatArray, state_at: int, params: FloatArray, params_at: int
+    ) -> None:
+        """Keep the state from ``state[state_at]`` on and the constants from
+        ``params[params_at]`` on (a drive train's arrays), with the values they hold now."""
+        block = state[state_at : state_at + kernels.TRUTH_STATE]
+        block[:] = self._s
+        self._s = block
+        block = params[params_at : params_at + kernels.TRUTH_PARAMS]
+        block[:] = self._p
+        self._p = block
 
     def move(self, dphi_left: float, dphi_right: float) -> float:
         """Roll the wheels by the given angles; return the heading change Δψ."""
