@@ -60,10 +60,10 @@ class PathReference:
         s, ref_x, ref_y, cross, _heading, _segment = path.nearest_fields(
             x, y, self.s, TRUTH_SEARCH_WINDOW_M
         )
-        g_s, g_x, g_y, g_cross, _g_heading, _g_segment = path.nearest_fields(x, y)
-        if abs(g_cross) < abs(cross) - RESEAT_SLACK_M:
+        # The whole path's nearest point is worked out in full only when it is taken.
+        if path.distance(x, y) < abs(cross) - RESEAT_SLACK_M:
             self.reseated += 1
-            s, ref_x, ref_y, cross = g_s, g_x, g_y, g_cross
+            s, ref_x, ref_y, cross, _heading, _segment = path.nearest_fields(x, y)
         ahead = s - self.s
         if path.closed:
             # Ahead by less than half a lap counts as ahead; the rest lies behind.

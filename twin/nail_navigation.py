@@ -606,10 +606,11 @@ class NailNavigation:
         """The nails within the bar's reach at the true pose, as (along, lateral) in the bar
         frame, the lateral offset of the nearest (NaN without any), m, and the index of the
         nearest by :meth:`~twin.nails.NailMap.nail_under` (−1 without any)."""
-        c = math.cos(truth.yaw)
-        s = math.sin(truth.yaw)
-        bar_x = truth.x + self._bar_offset * c
-        bar_y = truth.y + self._bar_offset * s
+        x, y, yaw = truth.xy_yaw
+        c = math.cos(yaw)
+        s = math.sin(yaw)
+        bar_x = x + self._bar_offset * c
+        bar_y = y + self._bar_offset * s
         # Most samples have no nail in reach; the check in plain floats spares the array work
         # of a reading.
         reach2 = self._bar_reach2

@@ -463,6 +463,13 @@ class Path:
         dist = math.sqrt(d2)
         return s, nx, ny, -dist if cross < 0.0 else dist, self._heading[i], i
 
+    def distance(self, x: float, y: float) -> float:
+        """The distance from (x, y) to the nearest point of the whole path, m (the magnitude
+        of :meth:`nearest`'s cross-track offset without a hint)."""
+        return math.sqrt(
+            kernels.path_nearest(float(x), float(y), self._segments, self._stations)[1]
+        )
+
     def search(
         self, x: float, y: float, s_lo: float, s_hi: float
     ) -> tuple[float, float, int, float]:
