@@ -49,6 +49,7 @@ import numpy as np
 import numpy.typing as npt
 
 from twin import kernels
+from twin.records import slot_init
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -59,6 +60,7 @@ STATES = 5
 MAX_INFLATION = 1e4
 
 
+@slot_init
 @dataclass(frozen=True, slots=True)
 class FixUpdate:
     """The outcome of one measurement: its innovation, its σ, the Mahalanobis distance, whether

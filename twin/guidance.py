@@ -78,6 +78,7 @@ from pydantic import Field, model_validator
 from twin.frames import wrap_angle
 from twin.frozen import FrozenModel
 from twin.paths import Path
+from twin.records import slot_init
 
 Mode = Literal["drive", "pivot", "finished", "halt", "sweep"]
 
@@ -332,6 +333,7 @@ class GuidanceConfig(FrozenModel):
         return self
 
 
+@slot_init
 @dataclass(frozen=True, slots=True)
 class GuidanceCommand:
     """One guidance output."""

@@ -74,6 +74,7 @@ from pydantic import Field, model_validator
 
 from twin.frozen import FrozenModel
 from twin.noise import NormalStream
+from twin.records import slot_init
 
 MU0_OVER_4PI = 1e-7
 """μ0/4π in T·m/A (exact to the 2019 SI's 1e-10)."""
@@ -299,6 +300,7 @@ def dipole_field_z_tesla(
     return np.asarray(MU0_OVER_4PI * m * (3.0 * h * h - r2) / (r2 * r2 * np.sqrt(r2)))
 
 
+@slot_init
 @dataclass(frozen=True, slots=True)
 class BarReading:
     """One sample of the bar: both channels as fields and as ADC voltages.
@@ -508,6 +510,7 @@ def nail_offsets_in_bar(
     return np.column_stack((along[near], lateral[near]))
 
 
+@slot_init
 @dataclass(frozen=True, slots=True)
 class LateralReading:
     """Eq. 12 applied to one reading.
@@ -730,6 +733,7 @@ def _has_lookalike(
     return False
 
 
+@slot_init
 @dataclass(frozen=True, slots=True)
 class NailPass:
     """One pass over a nail: the reading at the peak of the summed field, and when it was taken.

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 from twin.frames import wrap_angle
 from twin.noise import NormalStream, spawn_generators
 from twin.paths import Path
+from twin.records import slot_init
 
 #: How far the progress along the path may move between two metric samples when the nearest
 #: point to the truth is searched (a window around the last one keeps laps apart).
@@ -74,6 +75,7 @@ class PathReference:
         return ref_x, ref_y, cross
 
 
+@slot_init
 @dataclass(frozen=True, slots=True)
 class Metrics:
     """A snapshot of the running figures."""

@@ -45,6 +45,7 @@ from pydantic import Field, field_validator, model_validator
 from twin import kernels
 from twin.frames import wrap_angle, wrap_angles
 from twin.frozen import FrozenModel
+from twin.records import slot_init
 
 FloatArray = NDArray[np.float64]
 
@@ -223,6 +224,7 @@ class PathConfig(FrozenModel):
         return np.asarray(self.waypoints, dtype=float), self.is_closed
 
 
+@slot_init
 @dataclass(frozen=True, slots=True)
 class NearestPoint:
     """The point of the path nearest to a query point."""

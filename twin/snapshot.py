@@ -6,8 +6,10 @@ Plain frozen dataclasses: the twin builds them, the server turns them into JSON 
 from dataclasses import dataclass
 
 from twin.metrics import Metrics
+from twin.records import slot_init
 
 
+@slot_init
 @dataclass(frozen=True, slots=True)
 class Pose:
     """A pose on the floor: metres, yaw in radians counter-clockwise from +x (wrapped)."""
@@ -17,6 +19,7 @@ class Pose:
     yaw_rad: float
 
 
+@slot_init
 @dataclass(frozen=True, slots=True)
 class WheelState:
     """One drive wheel: what the speed loop asked, what the encoder saw, what the wheel did."""
@@ -31,6 +34,7 @@ class WheelState:
     kd: float
 
 
+@slot_init
 @dataclass(frozen=True, slots=True)
 class FilterState:
     """The heading filter's diagnostics at its last step."""
@@ -44,6 +48,7 @@ class FilterState:
     p_drift_rad2: float
 
 
+@slot_init
 @dataclass(frozen=True, slots=True)
 class NailEvent:
     """One pass of the sensor bar over a nail.
@@ -88,6 +93,7 @@ class NailEvent:
     heading_sigma_rad: float = 0.0
 
 
+@slot_init
 @dataclass(frozen=True, slots=True)
 class LineStatus:
     """Whether the vehicle still has its guide line of nails.
@@ -113,6 +119,7 @@ class LineStatus:
     window_open: bool
 
 
+@slot_init
 @dataclass(frozen=True, slots=True)
 class LineEvent:
     """A change of the line state: from ``previous`` to ``state`` at ``t_s``, and why."""
@@ -126,6 +133,7 @@ class LineEvent:
     estimate: Pose
 
 
+@slot_init
 @dataclass(frozen=True, slots=True)
 class InjectedDrift:
     """The gyro drift injected by the user: a bias step plus a ramp from ``since_t_s`` on
@@ -140,6 +148,7 @@ class InjectedDrift:
         return self.bias_dps != 0.0 or self.ramp_dps_per_s != 0.0
 
 
+@slot_init
 @dataclass(frozen=True, slots=True)
 class VehicleGeometry:
     """What a drawing of the vehicle needs: metres, in the vehicle frame (x forward)."""
@@ -150,6 +159,7 @@ class VehicleGeometry:
     sensor_spacing_m: float
 
 
+@slot_init
 @dataclass(frozen=True, slots=True)
 class Layout:
     """What the floor and the vehicle look like for a run: the planned path (its waypoints,
@@ -165,6 +175,7 @@ class Layout:
     vehicle: VehicleGeometry
 
 
+@slot_init
 @dataclass(frozen=True, slots=True)
 class Snapshot:
     """The state of the twin after a step.
