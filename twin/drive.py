@@ -216,6 +216,11 @@ class DriveTrain:
         truth._keep_in(self._state, kernels.DRIVE_TRUTH, self._params, kernels.DRIVE_P_TRUTH)
         self._slip = truth.slip_streams
 
+    def counts(self) -> tuple[int, int]:
+        """The two encoders' counts at the last step (left, right)."""
+        counts = self._counts
+        return int(counts[0, kernels.ENCODER_COUNT]), int(counts[1, kernels.ENCODER_COUNT])
+
     def run(self, steps: int) -> None:
         """Advance ``steps`` base steps."""
         slip_left, slip_right = self._slip

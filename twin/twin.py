@@ -233,26 +233,27 @@ class Twin:
         """Gyro and odometry (2), heading filter and estimate (3), covariance and nail
         correction (4)."""
         t = self._k * self._dt
+        nav_dt = self._nav_dt
         truth = self._truth
         gyro = self._gyro
         yaw = truth.yaw
-        gyro.sample((yaw - self._yaw_at_nav) / self._nav_dt, t)
+        gyro.sample((yaw - self._yaw_at_nav) / nav_dt, t)
         self._yaw_at_nav = yaw
         odometry = self._odometry
-        ds, dyaw = odometry.update(self._left.encoder.count, self._right.encoder.count)
+        ds, dyaw = odometry.update(*self._drive.counts())
         nails = self._nails
         drift_rate = nails.drift_rate(gyro.rate_rad_s)
         estimate = self._estimate
-        self._filter.predict(dyaw / self._nav_dt, drift_rate)
-        self._filter.update_gyro(estimate.inertial_yaw_rad)
+        heading_filter = self._filter
+        heading_filter.predict(dyaw / nav_dt, drift_rate)
+        heading_filter.update_gyro(estimate.inertial_yaw_rad)
         yaw_before = estimate.yaw
         estimate.advance(ds, drift_rate)
         angle = gyro.angle_rad
         gyro_turn = angle - self._gyro_angle_at_nav
         self._gyro_angle_at_nav = angle
-        nails.step(ds, self._nav_dt, gyro_turn, yaw_before)
+        nails.step(ds, nav_dt, gyro_turn, yaw_before)
         if self._mode.nail_correction:
-            nav_dt = self._nav_dt
             nails.turn_step(estimate, ds, dyaw, gyro_turn, drift_rate * nav_dt, nav_dt)
             nails.update(t, truth, estimate, odometry.odometer_m)
 
