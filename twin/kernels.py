@@ -782,20 +782,17 @@ def covariance_step(
 
 @_compiled
 def across_variance(P: FloatArray, yaw: float, lever: float) -> float:
-    """H·P·Hᵀ of a reading across the heading ``yaw`` at ``lever`` ahead of the axle,
-    H = [−sin ψ, cos ψ, a, 0, 0] (:meth:`twin.fix_filter.FixFilter.across_variance`): H·P
-    summed over the rows in index order with fused multiply-adds from zero, then its product
-    with H the same way, as numpy's ``h @ P @ h`` sums it to rounding (its dot product so, bit
-    for bit)."""
-    n = P.shape[0]
-    h = np.zeros(n)
-    h[0] = -math.sin(yaw)
-    h[1] = math.cos(yaw)
-    h[2] = lever
-    total = 0.0
-    for j in range(n):
-        acc = 0.0
-        for k in range(n):
-            acc = _fma(h[k], P[k, j], acc)
-        total = _fma(acc, h[j], total)
-    return total
+    """H·P·Hᵀ of a reading across the heading ``yaw`` at ``lever`` ahead of the axle, for the
+    fix filter's five states, H = [−sin ψ, cos ψ, a, 0, 0]
+    (:meth:`twin.fix_filter.FixFilter.across_variance`). Summed as numpy's ``h @ P @ h`` sums
+    it with the OpenBLAS kernels it ships (to rounding with any other): each entry of H·P with
+    fused multiply-adds from H's second term, then its first and its third (the order of the
+    vector kernel over the first four columns), and the dot product with H in index order,
+    with fused multiply-adds from zero. H's zeros would add exact zeros: they are left out,
+    and so are the columns they weigh."""
+    h0 = -math.sin(yaw)
+    h1 = math.cos(yaw)
+    v0 = _fma(lever, P[2, 0], _fma(h0, P[0, 0], h1 * P[1, 0]))
+    v1 = _fma(lever, P[2, 1], _fma(h0, P[0, 1], h1 * P[1, 1]))
+    v2 = _fma(lever, P[2, 2], _fma(h0, P[0, 2], h1 * P[1, 2]))
+    return _fma(v2, lever, _fma(v1, h1, v0 * h0))

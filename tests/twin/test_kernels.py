@@ -1,5 +1,5 @@
 """The compiled base step against its parts, the noise streams' blocks against their samples,
-and the fix filter's compiled propagation against numpy's product."""
+and the fix filter's compiled propagation and variance against numpy's products."""
 
 import math
 
@@ -8,6 +8,7 @@ import numpy as np
 from twin import kernels
 from twin.config import TwinConfig
 from twin.drive import DriveTrain, WheelDrive
+from twin.fix_filter import FixFilter
 from twin.noise import NormalStream
 from twin.paths import Path, PathConfig
 from twin.vehicle import VehicleTruth
@@ -96,6 +97,20 @@ def test_the_covariance_step_is_numpy_s_product() -> None:
         got = P.copy()
         kernels.covariance_step(got, u, w, dt, dturn, q[0], q[1], q[2], q[3], q[4])
         np.testing.assert_allclose(got, expected, rtol=1e-13, atol=0.0)
+
+
+def test_the_variance_across_the_heading_is_numpy_s_product() -> None:
+    """H·P·Hᵀ compiled equals numpy's ``h @ P @ h`` for the row of a reading across the heading
+    (bit for bit with the OpenBLAS kernels numpy ships; to rounding with any other)."""
+    rng = np.random.default_rng(12)
+    for _ in range(500):
+        A = rng.normal(size=(5, 5)) * 10.0 ** rng.uniform(-5.0, 0.0, size=(5, 5))
+        P = A @ A.T
+        P[1, 2] *= 1.0 + 1e-6  # as after a propagation, not exactly symmetric
+        yaw, lever = rng.uniform(-7.0, 7.0), rng.uniform(0.0, 0.3)
+        h = FixFilter.across_row(yaw, lever)
+        expected = float(h @ P @ h)
+        assert math.isclose(kernels.across_variance(P, yaw, lever), expected, rel_tol=1e-13)
 
 
 def test_the_compiled_search_takes_the_nearest_station_in_its_window() -> None:
