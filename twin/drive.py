@@ -219,7 +219,7 @@ class DriveTrain:
     def counts(self) -> tuple[int, int]:
         """The two encoders' counts at the last step (left, right)."""
         counts = self._counts
-        return int(counts[0, kernels.ENCODER_COUNT]), int(counts[1, kernels.ENCODER_COUNT])
+        return counts.item(0, kernels.ENCODER_COUNT), counts.item(1, kernels.ENCODER_COUNT)
 
     def run(self, steps: int) -> None:
         """Advance ``steps`` base steps."""
