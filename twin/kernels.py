@@ -506,26 +506,40 @@ def truth_move(
 # ---------------------------------------------------------------------------- drive train
 
 
+#: Drive train (:class:`~twin.drive.DriveTrain`), state: the left wheel's, the right wheel's
+#: and the vehicle truth's, one after the other; constants the same way. The wheels' encoder
+#: counts are the rows of one integer array, their tuners' tables the first index of another.
+DRIVE_LEFT, DRIVE_RIGHT, DRIVE_TRUTH = 0, WHEEL_STATE, 2 * WHEEL_STATE
+DRIVE_STATE = DRIVE_TRUTH + TRUTH_STATE
+DRIVE_P_LEFT, DRIVE_P_RIGHT, DRIVE_P_TRUTH = 0, WHEEL_PARAMS, 2 * WHEEL_PARAMS
+DRIVE_PARAMS = DRIVE_P_TRUTH + TRUTH_PARAMS
+
+
 @_compiled
 def drive_steps(
     steps: int,
-    left_state: FloatArray,
-    left_params: FloatArray,
-    left_counts: IntArray,
-    left_tables: FloatArray,
-    right_state: FloatArray,
-    right_params: FloatArray,
-    right_counts: IntArray,
-    right_tables: FloatArray,
-    truth_state: FloatArray,
-    truth_params: FloatArray,
+    state: FloatArray,
+    params: FloatArray,
+    counts: IntArray,
+    tables: FloatArray,
     slip_left: FloatArray,
     slip_left_index: int,
     slip_right: FloatArray,
     slip_right_index: int,
 ) -> None:
-    """``steps`` base steps of the left wheel, the right wheel, and the vehicle they move,
-    each step's slip the next draw of each wheel's stream (from the given indices on)."""
+    """``steps`` base steps of the left wheel, the right wheel, and the vehicle they move (the
+    drive train's arrays, laid out as above), each step's slip the next draw of each wheel's
+    stream (from the given indices on)."""
+    left_state = state[DRIVE_LEFT:DRIVE_RIGHT]
+    right_state = state[DRIVE_RIGHT:DRIVE_TRUTH]
+    truth_state = state[DRIVE_TRUTH:DRIVE_STATE]
+    left_params = params[DRIVE_P_LEFT:DRIVE_P_RIGHT]
+    right_params = params[DRIVE_P_RIGHT:DRIVE_P_TRUTH]
+    truth_params = params[DRIVE_P_TRUTH:DRIVE_PARAMS]
+    left_counts = counts[0]
+    right_counts = counts[1]
+    left_tables = tables[0]
+    right_tables = tables[1]
     for k in range(steps):
         left = wheel_step(left_state, left_params, left_counts, left_tables)
         right = wheel_step(right_state, right_params, right_counts, right_tables)
@@ -742,12 +756,12 @@ def covariance_step(
     q_yy: float,
     q_heading: float,
     q_bias: float,
-) -> FloatArray:
-    """F·P·Fᵀ + Q of the fix filter's propagation (:meth:`twin.fix_filter.FixFilter.flush`):
-    F = I but for F[e_x, φ] = u, F[e_y, φ] = w, F[φ, β] = −dt and F[φ, s] = −Δψ_g; Q zero but
-    for its position block (q_xx, q_xy, q_yy) and the heading's and the bias's variances. The
-    products are summed as numpy's ``F @ P @ F.T`` sums them (:func:`_product`), and Q is
-    added to every entry, as ``+ Q`` does, so that the result is that expression's."""
+) -> None:
+    """P = F·P·Fᵀ + Q of the fix filter's propagation (:meth:`twin.fix_filter.FixFilter.flush`),
+    in place: F = I but for F[e_x, φ] = u, F[e_y, φ] = w, F[φ, β] = −dt and F[φ, s] = −Δψ_g; Q
+    zero but for its position block (q_xx, q_xy, q_yy) and the heading's and the bias's
+    variances. The products are summed as numpy's ``F @ P @ F.T`` sums them (:func:`_product`),
+    and Q is added to every entry, as ``+ Q`` does, so that the result is that expression's."""
     F = np.eye(P.shape[0])
     F[0, 2] = u
     F[1, 2] = w
@@ -763,5 +777,22 @@ def covariance_step(
     R = _product(_product(F, P, False), F, True)
     for i in range(R.shape[0]):
         for j in range(R.shape[1]):
-            R[i, j] = R[i, j] + Q[i, j]
-    return R
+            P[i, j] = R[i, j] + Q[i, j]
+
+
+@_compiled
+def across_variance(P: FloatArray, yaw: float, lever: float) -> float:
+    """H·P·Hᵀ of a reading across the heading ``yaw`` at ``lever`` ahead of the axle, for the
+    fix filter's five states, H = [−sin ψ, cos ψ, a, 0, 0]
+    (:meth:`twin.fix_filter.FixFilter.across_variance`). Summed as numpy's ``h @ P @ h`` sums
+    it with the OpenBLAS kernels it ships (to rounding with any other): each entry of H·P with
+    fused multiply-adds from H's second term, then its first and its third (the order of the
+    vector kernel over the first four columns), and the dot product with H in index order,
+    with fused multiply-adds from zero. H's zeros would add exact zeros: they are left out,
+    and so are the columns they weigh."""
+    h0 = -math.sin(yaw)
+    h1 = math.cos(yaw)
+    v0 = _fma(lever, P[2, 0], _fma(h0, P[0, 0], h1 * P[1, 0]))
+    v1 = _fma(lever, P[2, 1], _fma(h0, P[0, 1], h1 * P[1, 1]))
+    v2 = _fma(lever, P[2, 2], _fma(h0, P[0, 2], h1 * P[1, 2]))
+    return _fma(v2, lever, _fma(v1, h1, v0 * h0))

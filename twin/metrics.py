@@ -30,6 +30,7 @@ from dataclasses import dataclass
 from twin.frames import wrap_angle
 from twin.noise import NormalStream, spawn_generators
 from twin.paths import Path
+from twin.records import slot_init
 
 #: How far the progress along the path may move between two metric samples when the nearest
 #: point to the truth is searched (a window around the last one keeps laps apart).
@@ -60,10 +61,10 @@ class PathReference:
         s, ref_x, ref_y, cross, _heading, _segment = path.nearest_fields(
             x, y, self.s, TRUTH_SEARCH_WINDOW_M
         )
-        g_s, g_x, g_y, g_cross, _g_heading, _g_segment = path.nearest_fields(x, y)
-        if abs(g_cross) < abs(cross) - RESEAT_SLACK_M:
+        # The whole path's nearest point is worked out in full only when it is taken.
+        if path.distance(x, y) < abs(cross) - RESEAT_SLACK_M:
             self.reseated += 1
-            s, ref_x, ref_y, cross = g_s, g_x, g_y, g_cross
+            s, ref_x, ref_y, cross, _heading, _segment = path.nearest_fields(x, y)
         ahead = s - self.s
         if path.closed:
             # Ahead by less than half a lap counts as ahead; the rest lies behind.
@@ -74,6 +75,7 @@ class PathReference:
         return ref_x, ref_y, cross
 
 
+@slot_init
 @dataclass(frozen=True, slots=True)
 class Metrics:
     """A snapshot of the running figures."""

@@ -45,6 +45,7 @@ from pydantic import Field, field_validator, model_validator
 from twin import kernels
 from twin.frames import wrap_angle, wrap_angles
 from twin.frozen import FrozenModel
+from twin.records import slot_init
 
 FloatArray = NDArray[np.float64]
 
@@ -223,6 +224,7 @@ class PathConfig(FrozenModel):
         return np.asarray(self.waypoints, dtype=float), self.is_closed
 
 
+@slot_init
 @dataclass(frozen=True, slots=True)
 class NearestPoint:
     """The point of the path nearest to a query point."""
@@ -462,6 +464,13 @@ class Path:
         cross = self._dx[i] * (y - ny) - self._dy[i] * (x - nx)
         dist = math.sqrt(d2)
         return s, nx, ny, -dist if cross < 0.0 else dist, self._heading[i], i
+
+    def distance(self, x: float, y: float) -> float:
+        """The distance from (x, y) to the nearest point of the whole path, m (the magnitude
+        of :meth:`nearest`'s cross-track offset without a hint)."""
+        return math.sqrt(
+            kernels.path_nearest(float(x), float(y), self._segments, self._stations)[1]
+        )
 
     def search(
         self, x: float, y: float, s_lo: float, s_hi: float
