@@ -283,8 +283,9 @@ class NailNavigationConfig(FrozenModel):
         le=10.0,
         description=(
             "The line is degraded when the estimate's σ across the path at the bar exceeds this "
-            "share of the bar's calibrated range (about 30 mm): at three quarters, the next nail "
-            "falls beyond that range, to be read only coarsely, one time in five."
+            "share of the bar's calibrated range (about 30 mm by eq. 12, 43–58 mm by the "
+            "normalised difference): at three quarters, the next nail falls beyond that range, "
+            "to be read only coarsely, one time in five."
         ),
     )
     lost_sigma_fraction: float = Field(
