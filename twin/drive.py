@@ -128,12 +128,8 @@ class WheelDrive:
         ``params[params_at]`` on, its encoder's counts in ``counts`` and its tuner's tables in
         ``tables`` (a drive train's arrays: :class:`DriveTrain`), with the values they hold
         now."""
-        block = state[state_at : state_at + kernels.WHEEL_STATE]
-        block[:] = self._s
-        self._s = block
-        block = params[params_at : params_at + kernels.WHEEL_PARAMS]
-        block[:] = self._p
-        self._p = block
+        self._s = kernels.kept_in(state, state_at, self._s)
+        self._p = kernels.kept_in(params, params_at, self._p)
         self.motor._keep_in(
             params, params_at + kernels.WHEEL_P_MOTOR, state, state_at + kernels.WHEEL_MOTOR
         )

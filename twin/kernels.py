@@ -39,6 +39,14 @@ IntArray = npt.NDArray[np.int64]
 _Function = TypeVar("_Function", bound=Callable[..., Any])
 
 
+def kept_in(into: FloatArray, at: int, values: FloatArray) -> FloatArray:
+    """``into[at : at + values.size]`` holding ``values``: the block a part keeps its array in
+    from now on."""
+    block = into[at : at + values.size]
+    block[:] = values
+    return block
+
+
 class ArrayPart:
     """A part whose constants (``_c``) and, where it has them, float state (``_x``) are the small
     arrays the functions here read. A drive train gathers its parts' arrays into blocks of two
@@ -58,13 +66,9 @@ class ArrayPart:
     ) -> None:
         """Keep the constants from ``params[params_at]`` on (and the state from
         ``state[state_at]``), in blocks of their own size, with the values they hold now."""
-        block = params[params_at : params_at + self._c.size]
-        block[:] = self._c
-        self._c = block
+        self._c = kept_in(params, params_at, self._c)
         if state is not None:
-            block = state[state_at : state_at + self._x.size]
-            block[:] = self._x
-            self._x = block
+            self._x = kept_in(state, state_at, self._x)
 
 
 def _compiled(function: _Function) -> _Function:

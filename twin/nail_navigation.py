@@ -861,20 +861,9 @@ class NailNavigation:
             drift_change_suspected=self._suspect,
         )
         self._suspect = not result.applied
+        weighed = (t, kind, nail_id, nail_x, nail_y, delta_d, before, estimate, sample, result)
         if not result.applied:
-            self._event(
-                t,
-                kind,
-                nail_id,
-                nail_x,
-                nail_y,
-                delta_d,
-                before,
-                estimate,
-                sample,
-                result,
-                variance,
-            )
+            self._event(*weighed, variance)
             line.passed_without_fix(t, before, "gated")
             return
         dx, dy = result.correction[:2]
@@ -883,16 +872,7 @@ class NailNavigation:
         self._last_fix_odometer = sample.odometer_m
         line.cross_sigma_m = math.sqrt(max(fixes.across_variance(estimate.yaw, a), 0.0))
         self._event(
-            t,
-            kind,
-            nail_id,
-            nail_x,
-            nail_y,
-            delta_d,
-            before,
-            estimate,
-            sample,
-            result,
+            *weighed,
             variance,
             correction=dx * -s + dy * c,
             heading_correction=heading_correction,

@@ -198,12 +198,8 @@ class VehicleTruth:
     ) -> None:
         """Keep the state from ``state[state_at]`` on and the constants from
         ``params[params_at]`` on (a drive train's arrays), with the values they hold now."""
-        block = state[state_at : state_at + kernels.TRUTH_STATE]
-        block[:] = self._s
-        self._s = block
-        block = params[params_at : params_at + kernels.TRUTH_PARAMS]
-        block[:] = self._p
-        self._p = block
+        self._s = kernels.kept_in(state, state_at, self._s)
+        self._p = kernels.kept_in(params, params_at, self._p)
 
     def move(self, dphi_left: float, dphi_right: float) -> float:
         """Roll the wheels by the given angles; return the heading change Δψ."""
