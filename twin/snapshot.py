@@ -53,14 +53,15 @@ class FilterState:
 class NailEvent:
     """One pass of the sensor bar over a nail.
 
-    ``kind``: ``read`` (a reading within the bar's range), ``ambiguous`` (read beyond the
-    sensor pair's unambiguous range, where a nail farther out would read alike: the bar is
-    near the edge of its reach), ``clipped`` (a channel clipped or the offset lay outside the
+    ``kind``: ``read`` (a reading within the bar's range), ``ambiguous`` (eq. 12's reading
+    only: read beyond the sensor pair's unambiguous range, where a nail farther out would read
+    alike: the bar is near the edge of its reach), ``clipped`` (a channel clipped or the offset lay outside the
     calibrated range: weighed as a coarse fix, the nail on the side read and somewhere between
     the calibrated range and the bar's detection range, with the variance of that span),
     ``unmatched`` (no map nail near where it was read), or ``missed`` (the estimate passed a
     map nail and the bar read nothing). ``delta_d_m`` is the
-    measured lateral offset of the nail in the bar frame (eq. 12, positive to the left);
+    measured lateral offset of the nail in the bar frame (eq. 12, or the normalised
+    difference with ``nail_navigation.reading`` normalised; positive to the left);
     ``correction_m`` the shift of the position estimate across the path and
     ``heading_correction_rad`` the heading fix, both zero when nothing was applied.
 

@@ -189,7 +189,7 @@ def annulus_mesh(
 
 def reading_position(event: NailFrame, bar_forward_offset_m: float) -> tuple[float, float]:
     """Where the estimate put the nail of a reading: the estimated bar ahead of the axle, and
-    Δd to its left (eq. 12); for a reading that no map nail matches."""
+    Δd to its left (as the bar read it); for a reading that no map nail matches."""
     pose = event.estimate_before
     c, s = math.cos(pose.yaw_rad), math.sin(pose.yaw_rad)
     delta_d = event.delta_d_m if event.delta_d_m is not None else math.nan
