@@ -503,17 +503,20 @@ def _alarm_stop(snap: Snapshot) -> bool:
 
 def capture_range_m(twin: Twin) -> float | None:
     """How far across the sensor bar a nail is still detected, m, where the twin's nail
-    navigation says (``capture_range_m``); the twin keeps it with its nail navigation only."""
-    nails = getattr(twin, "_nails", None)
-    value = getattr(nails, "capture_range_m", None)
-    return float(value) if value is not None else None
+    navigation says (``capture_range_m``)."""
+    return _nail_navigation_m(twin, "capture_range_m")
 
 
 def reach_m(twin: Twin) -> float | None:
     """How far across the sensor bar a nail is read, m, where the twin's nail navigation says
     (``reach_m``: the span of the reading its profile uses)."""
-    nails = getattr(twin, "_nails", None)
-    value = getattr(nails, "reach_m", None)
+    return _nail_navigation_m(twin, "reach_m")
+
+
+def _nail_navigation_m(twin: Twin, name: str) -> float | None:
+    """A distance the twin's nail navigation holds as ``name``, m; the twin keeps it with its
+    nail navigation only."""
+    value = getattr(getattr(twin, "_nails", None), name, None)
     return float(value) if value is not None else None
 
 

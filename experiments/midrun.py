@@ -115,7 +115,7 @@ def switch_on(config: TwinConfig, seed: int, switch_s: float) -> SwitchRun:
     improved = config.mode
     twin = Twin(config.model_copy(update={"mode": ModeConfig.conventional()}), seed)
     snap = twin.run_for(switch_s)
-    reach = reach_m(twin) or twin.calibration.table_range_m or twin.calibration.linear_range_m
+    reach = reach_m(twin) or twin.calibration.difference_range_m
     watch = SilentLossWatch.of(twin)
     at_switch = _offset_m(twin, snap)
     twin.set_mode(improved)

@@ -628,9 +628,6 @@ class Calibration(FrozenModel):
         description="q = (U1 − U1₀ − U2 + U2₀) / (U1 − U1₀ + U2 − U2₀), each channel beyond its "
         "zero, measured at those offsets, increasing.",
     )
-    ratio_sum_gauss: tuple[float, ...] = Field(
-        (), description="Summed field measured at those offsets, gauss."
-    )
 
     @model_validator(mode="after")
     def _profile_matches(self) -> Self:
@@ -640,8 +637,8 @@ class Calibration(FrozenModel):
             raise ValueError("sum profile needs at least two points")
         if not len(self.sweep_offsets_m) == len(self.sweep_delta_u_v) == len(self.sweep_sum_gauss):
             raise ValueError("sweep offsets, ΔU and sums differ in length")
-        if not len(self.ratio_offsets_m) == len(self.ratio_values) == len(self.ratio_sum_gauss):
-            raise ValueError("ratio offsets, values and sums differ in length")
+        if len(self.ratio_offsets_m) != len(self.ratio_values):
+            raise ValueError("ratio offsets and values differ in length")
         return self
 
     @property
@@ -652,15 +649,13 @@ class Calibration(FrozenModel):
             return 0.0
         return min(abs(self.ratio_offsets_m[0]), abs(self.ratio_offsets_m[-1]))
 
-    def beyond_zero(self, reading: BarReading) -> tuple[float, float]:
-        """The difference and the sum of the two channels' outputs beyond their zeros, V."""
+    def normalised_difference(self, reading: BarReading) -> tuple[float, float]:
+        """q of one reading and the sum ΣU it divides by, both channels beyond their zeros
+        (q = 0 where ΣU is not positive: there is nothing to divide by), V for ΣU."""
         u1 = reading.u1_v - self.zero_u1_v
         u2 = reading.u2_v - self.zero_u2_v
-        return u1 - u2, u1 + u2
-
-    def ratio_sum_gauss_at(self, delta_d_m: float) -> float:
-        """Summed field the sweep measured at this offset over the ratio table, gauss."""
-        return float(np.interp(delta_d_m, self.ratio_offsets_m, self.ratio_sum_gauss))
+        total = u1 + u2
+        return ((u1 - u2) / total if total > 0.0 else 0.0), total
 
     def ratio_offset(self, reading: BarReading) -> LateralReading:
         """Δd from the normalised difference q of one reading, off the sweep's table.
@@ -668,14 +663,13 @@ class Calibration(FrozenModel):
         ``in_range`` when no channel clipped and q lies within the table; otherwise
         ``clipped`` (the nail beyond the table on the side q says), never ambiguous.
         """
-        difference, total = self.beyond_zero(reading)
+        q, total = self.normalised_difference(reading)
         ratios = self.ratio_values
         if len(ratios) < 2 or total <= 0.0:
             # No sum to divide by: eq. 12's reading still says on which side the nail lies.
             return LateralReading(
                 delta_d_m=self.delta_d_m(reading.delta_u_v), clipped=True, in_range=False
             )
-        q = difference / total
         d = float(np.interp(q, ratios, self.ratio_offsets_m))
         inside = ratios[0] <= q <= ratios[-1]
         clipped = reading.clipped or not inside
@@ -685,6 +679,12 @@ class Calibration(FrozenModel):
     def table_range_m(self) -> float:
         """Half-width of the span the sweep table covers (0 without a table), m."""
         return max((abs(v) for v in self.sweep_offsets_m), default=0.0)
+
+    @property
+    def difference_range_m(self) -> float:
+        """How far to either side eq. 12 reads a nail: its sweep table's span, or its linear
+        range without a table, m."""
+        return self.table_range_m or self.linear_range_m
 
     def delta_d_m(self, delta_u_v: float) -> float:
         """Eq. 12: Δd = k*·ΔU + c, m."""
@@ -795,9 +795,8 @@ def calibrate(bar: SensorBar, config: MagnetConfig, rng: np.random.Generator) ->
             )
             if not lookalike_seen:
                 unambiguous = float(width)
-    ratio_offsets, ratios, ratio_sums = _ratio_table(offsets_m, du_beyond, sum_v, total, config)
+    ratio_offsets, ratios = _ratio_table(offsets_m, du_beyond, sum_v, total, config)
     return Calibration(
-        ratio_sum_gauss=tuple(float(v) for v in ratio_sums),
         zero_u1_v=zero_u1,
         zero_u2_v=zero_u2,
         ratio_offsets_m=tuple(float(v) for v in ratio_offsets),
@@ -822,20 +821,19 @@ def _ratio_table(
     sum_v: FloatArray,
     total: FloatArray,
     config: MagnetConfig,
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """The normalised difference's table: the sweep's offsets, q = ΔU/ΣU, each the value at
+) -> tuple[FloatArray, FloatArray]:
+    """The normalised difference's table: the sweep's offsets and q = ΔU/ΣU, each the value at
     that offset of a straight line fitted through the sweep's points within
     ``RATIO_SMOOTHING_M`` of it (beyond the extremum of ΔU, q grows by about one ADC step per
-    sweep step: single points would not rise steadily), and the summed field measured there;
-    grown from the centre while the summed field stays above the detection threshold and q keeps
-    growing."""
+    sweep step: single points would not rise steadily); grown from the centre while the summed
+    field stays above the detection threshold and q keeps growing."""
     step = float(offsets_m[1] - offsets_m[0]) if offsets_m.size > 1 else 0.0
     half = max(round(RATIO_SMOOTHING_M / step), 1) if step > 0.0 else 1
     detected = total > config.detection_threshold_gauss
     centre = int(np.argmin(np.abs(offsets_m)))
     empty = np.zeros(0)
     if offsets_m.size < 2 * half + 3 or not detected[centre]:
-        return empty, empty, empty
+        return empty, empty
     q = np.full(offsets_m.size, np.nan)
     for i in range(half, offsets_m.size - half):
         window = slice(i - half, i + half + 1)
@@ -846,18 +844,17 @@ def _ratio_table(
             slope = float(np.dot(x - x.mean(), y - y.mean()) / np.dot(x - x.mean(), x - x.mean()))
             q[i] = float(y.mean() - slope * x.mean())
     if not np.isfinite(q[centre]):
-        return empty, empty, empty
+        return empty, empty
     sign = 1.0 if du[-1] > du[0] else -1.0
     lo = hi = centre
     while hi + 1 < q.size and np.isfinite(q[hi + 1]) and sign * (q[hi + 1] - q[hi]) > 0.0:
         hi += 1
     while lo > 0 and np.isfinite(q[lo - 1]) and sign * (q[lo] - q[lo - 1]) > 0.0:
         lo -= 1
-    span = slice(lo, hi + 1)
-    values, offsets, sums = q[span], offsets_m[span], total[span]
+    values, offsets = q[lo : hi + 1], offsets_m[lo : hi + 1]
     if sign < 0.0:
-        values, offsets, sums = values[::-1], offsets[::-1], sums[::-1]
-    return offsets, values, sums
+        values, offsets = values[::-1], offsets[::-1]
+    return offsets, values
 
 
 def _has_lookalike(

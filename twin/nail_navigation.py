@@ -393,16 +393,14 @@ class NailNavigation:
         self._active_window = magnets.active_window_m
         self._normalised = navigation.reading == "normalised" and calibration.ratio_range_m > 0.0
         self.reach_m = (
-            calibration.ratio_range_m
-            if self._normalised
-            else calibration.table_range_m or calibration.linear_range_m
+            calibration.ratio_range_m if self._normalised else calibration.difference_range_m
         )
         self._detect_range_m = _detection_range(bar, magnets, self.reach_m)
         # A map nail counts as passed, and missed if unread, when the estimated bar comes
         # within the span where ΔU still grows (about ±30 mm): every nail that close is read,
         # by either method, while a nail the bar's centre comes near only along the track
         # (inside the arc the bar swings through in a turn on the spot) never lies under it.
-        self._watch_radius_m = calibration.table_range_m or calibration.linear_range_m
+        self._watch_radius_m = calibration.difference_range_m
         self._samples: dict[int, _BarSample] = {}
         self._stamp = 0
         self._watched: dict[int, bool] = {}
@@ -1005,7 +1003,7 @@ class _ReadingVariance:
     (identical nails, a flat floor) gives 0, leaving ``reading_gain_sigma`` alone.
 
     **The normalised difference** (:meth:`normalised`). q = ΔU/ΣU, both beyond the channels'
-    zeros (:meth:`~twin.magnets.Calibration.beyond_zero`); the
+    zeros (:meth:`~twin.magnets.Calibration.normalised_difference`); the
     two channels' noises are alike and independent, so ΔU's and ΣU's are uncorrelated, each of
     variance σ_ΔU², and σ_q² = σ_ΔU²·(1 + q²)/ΣU². R is the nails' placement σ_p², the noise
     over the table's slope (σ_q/|dq/dd|)², and the larger of (``reading_gain_sigma``·Δd)² and
@@ -1053,31 +1051,20 @@ class _ReadingVariance:
             + nails.placement_sigma_m**2
         )
         self._gain_var = navigation.reading_gain_sigma**2
-        offsets = np.asarray(calibration.sweep_offsets_m, dtype=float)
-        du = np.asarray(calibration.sweep_delta_u_v, dtype=float)
-        if offsets.size >= 3:
-            self._offsets = offsets
-            self._slopes = np.abs(np.gradient(du, offsets))
-        else:
-            self._offsets = np.array([-1.0, 1.0])
-            self._slopes = np.array([1.0 / k, 1.0 / k]) if k > 0.0 else np.ones(2)
-        self.placement_var = nails.placement_sigma_m**2
         self._centre_slope = 1.0 / k if k > 0.0 else 1.0
+        self._offsets, self._slopes = _slope_table(
+            calibration.sweep_offsets_m, calibration.sweep_delta_u_v, self._centre_slope
+        )
+        self.placement_var = nails.placement_sigma_m**2
         span = calibration.table_range_m - calibration.unambiguous_range_m
         self._ambiguous_var = max(span, 0.0) ** 2
         self._table_offsets, self._table_var = _table_error_variance(
             magnets, nails.strength_sigma, nails.floor_height_sigma_m
         )
         self._calibration = calibration
-        ratio_offsets = np.asarray(calibration.ratio_offsets_m, dtype=float)
-        if ratio_offsets.size >= 3:
-            self._ratio_offsets = ratio_offsets
-            self._ratio_slopes = np.abs(
-                np.gradient(np.asarray(calibration.ratio_values, dtype=float), ratio_offsets)
-            )
-        else:
-            self._ratio_offsets = np.array([-1.0, 1.0])
-            self._ratio_slopes = np.ones(2)
+        self._ratio_offsets, self._ratio_slopes = _slope_table(
+            calibration.ratio_offsets_m, calibration.ratio_values, 1.0
+        )
         self._ratio_centre_slope = float(np.interp(0.0, self._ratio_offsets, self._ratio_slopes))
         self._ratio_table_offsets, self._ratio_table_var = _table_error_variance(
             magnets, nails.strength_sigma, nails.floor_height_sigma_m, normalised=True
@@ -1089,8 +1076,7 @@ class _ReadingVariance:
 
     def normalised(self, delta_d_m: float, reading: BarReading) -> float:
         """R of a reading of the normalised difference at ``delta_d_m`` (within its table)."""
-        difference, total = self._calibration.beyond_zero(reading)
-        q = difference / total if total > 0.0 else 0.0
+        q, total = self._calibration.normalised_difference(reading)
         slope = max(
             float(np.interp(delta_d_m, self._ratio_offsets, self._ratio_slopes)),
             MIN_SLOPE_FRACTION * self._ratio_centre_slope,
@@ -1114,6 +1100,17 @@ class _ReadingVariance:
             if lateral.ambiguous:
                 variance += self._ambiguous_var
         return variance
+
+
+def _slope_table(
+    offsets_m: tuple[float, ...], values: tuple[float, ...], fallback: float
+) -> tuple[FloatArray, FloatArray]:
+    """A calibration curve's offsets and its slope |d value / d offset| at each, to interpolate;
+    ``fallback`` everywhere for a curve of fewer than three points."""
+    offsets = np.asarray(offsets_m, dtype=float)
+    if offsets.size < 3:
+        return np.array([-1.0, 1.0]), np.full(2, fallback)
+    return offsets, np.abs(np.gradient(np.asarray(values, dtype=float), offsets))
 
 
 #: The grid of |Δd| the table's error is computed on, m (to beyond the differential's extremum).
