@@ -48,14 +48,13 @@ class NormalStream:
         self._rng = rng
         self._size = block_size
         self._array: npt.NDArray[np.float64] = np.empty(0)
-        self._block: list[float] | _ListedOnFirstUse = []
+        self._block: list[float] = []
         self._index = block_size
 
     def _draw(self) -> None:
         self._array = self._rng.standard_normal(self._size)
-        # The block as Python floats for next(), made when next() first reads it: a stream
-        # taken a block at a time never needs them.
-        self._block = _ListedOnFirstUse(self)
+        # Python floats for next(): reading them is cheaper than indexing the array.
+        self._block = self._array.tolist()
         self._index = 0
 
     def next(self) -> float:
@@ -76,19 +75,3 @@ class NormalStream:
     def skip(self, count: int) -> None:
         """Move past ``count`` samples of the block taken (at most the rest of it)."""
         self._index += count
-
-
-class _ListedOnFirstUse:
-    """A stream's block until :meth:`NormalStream.next` first reads it: that read puts the
-    block in the stream as a list of floats (the array's values), and the list answers it and
-    every later read."""
-
-    __slots__ = ("_stream",)
-
-    def __init__(self, stream: NormalStream) -> None:
-        self._stream = stream
-
-    def __getitem__(self, index: int) -> float:
-        listed: list[float] = self._stream._array.tolist()
-        self._stream._block = listed
-        return listed[index]
