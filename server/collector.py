@@ -29,6 +29,7 @@ compiled kernels, the app and its routes, the scene) out of the collector's gene
 good, so that no collection traverses it again.
 """
 
+import asyncio
 import functools
 import gc
 import sys
@@ -74,7 +75,7 @@ def build_hold() -> Iterator[None]:
 
 
 def held(func: Callable[P, T]) -> Callable[P, T]:
-    """``func`` run inside :func:`build_hold` (to hand to ``asyncio.to_thread``)."""
+    """``func`` run inside :func:`build_hold`."""
 
     @functools.wraps(func)
     def run(*args: P.args, **kwargs: P.kwargs) -> T:
@@ -82,6 +83,12 @@ def held(func: Callable[P, T]) -> Callable[P, T]:
             return func(*args, **kwargs)
 
     return run
+
+
+async def build_in_thread(func: Callable[P, T], *args: P.args, **kwargs: P.kwargs) -> T:
+    """``func`` run in a worker thread (``asyncio.to_thread``) inside :func:`build_hold`: how a
+    command's build is done."""
+    return await asyncio.to_thread(held(func), *args, **kwargs)
 
 
 def freeze_long_lived() -> None:

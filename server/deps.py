@@ -1,13 +1,12 @@
 """What the lifespan owns, and how handlers reach it (FastAPI dependencies)."""
 
-import asyncio
 from dataclasses import dataclass
 from typing import Annotated, Any
 
 from fastapi import Depends, Request
 from pydantic import BaseModel
 
-from server.collector import held
+from server.collector import build_in_thread
 from server.commands import COMMANDS
 from server.events import EventLog
 from server.hub import Hub
@@ -34,7 +33,7 @@ class Runtime:
         # The build reads a scenario's nail map and checks a whole configuration (a pure
         # function of the request): for a large map, tens of milliseconds of Python kept off
         # the event loop's thread, which every stream shares.
-        command = await asyncio.to_thread(held(COMMANDS[name].build), request)
+        command = await build_in_thread(COMMANDS[name].build, request)
         return await self.loop.submit(command)
 
 

@@ -27,7 +27,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from server.collector import held
+from server.collector import build_in_thread
 from server.commands import Command, SetCompare, Step
 from server.errors import ApiError
 from server.events import EventLog
@@ -339,11 +339,11 @@ class SimLoop(CommandHandling):
         for name, twin_config in self._twin_configs(config).items():
             if name == self._main:
                 twin, survey = await self._streaming_while(
-                    asyncio.to_thread(held(self._build_surveyed), twin_config, seed)
+                    build_in_thread(self._build_surveyed, twin_config, seed)
                 )
             else:
                 twin = await self._streaming_while(
-                    asyncio.to_thread(held(self._factory), twin_config, seed)
+                    build_in_thread(self._factory, twin_config, seed)
                 )
             twins[name] = twin
         assert survey is not None  # the main twin is always among the names

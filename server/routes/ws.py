@@ -34,7 +34,7 @@ from server.auth import (
     token_matches,
     unauthorized,
 )
-from server.collector import held
+from server.collector import build_in_thread
 from server.deps import Runtime
 from server.errors import ApiError, FieldError, from_pydantic
 from server.hub import ChannelClosedError, ClientChannel
@@ -160,7 +160,7 @@ async def answer(
     try:
         # Parsing reads a scenario's nail map and checks a whole configuration: for a large
         # map, tens of milliseconds of Python kept off the event loop's thread (and the streams).
-        command = await asyncio.to_thread(held(commands.parse), envelope.name, envelope.args)
+        command = await build_in_thread(commands.parse, envelope.name, envelope.args)
         result = await runtime.loop.submit(command)
     except ApiError as exc:
         return error_frame(command_id, exc)

@@ -1,6 +1,7 @@
 """Builds run with automatic collections held back and a short switch interval, and both are
 put back as they were once the last build ends; the service's builds run so."""
 
+import asyncio
 import gc
 import sys
 import threading
@@ -9,7 +10,13 @@ from collections.abc import Iterator
 import pytest
 
 from server.app import create_app
-from server.collector import BUILD_SWITCH_INTERVAL_S, build_hold, freeze_long_lived, held
+from server.collector import (
+    BUILD_SWITCH_INTERVAL_S,
+    build_hold,
+    build_in_thread,
+    freeze_long_lived,
+    held,
+)
 from server.settings import ServerSettings
 from tests.server.conftest import local_client
 from twin import Twin, TwinConfig
@@ -75,6 +82,16 @@ def test_held_runs_the_function_inside_a_hold() -> None:
         return a + b, gc.isenabled()
 
     assert held(build)(1, b=2) == (3, False)
+    assert gc.isenabled()
+
+
+def test_a_build_in_a_thread_runs_in_a_worker_inside_a_hold() -> None:
+    gc.enable()
+
+    def build(a: int, *, b: int) -> tuple[int, bool, bool]:
+        return a + b, gc.isenabled(), threading.current_thread() is threading.main_thread()
+
+    assert asyncio.run(build_in_thread(build, 1, b=2)) == (3, False, False)
     assert gc.isenabled()
 
 
