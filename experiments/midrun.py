@@ -12,7 +12,10 @@ off is past what a nail reading can tell it, and its line state is what matters 
 the vehicle's offset from the plan at the switch, the time to the first applied fix, the
 largest offset over the lap (one path length driven) that starts at that fix and over the lap
 after it, and whether the line was ever lost (and the vehicle stopped with the alarm). Target
-(issue 11): at most 5 cm within one lap, that is over the lap from the first fix. Offsets are
+(issue 11): at most 5 cm within one lap, that is over the lap from the first fix; beside it, the
+runs that are within 5 cm from one lap after the first fix on (over the lap after it, the line
+kept), the target read as settling within a lap: a vehicle switched on 5 cm off, or with its
+heading degrees off, cannot meet the first and may meet the second. Offsets are
 distances to the nearest point of the whole planned path (the trapezoid's legs lie far apart).
 
 **A drift step.** The improved mode drives :data:`STEP_AT_S` s, then the gyro's drift steps
@@ -210,6 +213,7 @@ def switch_summary(runs: list[SwitchRun]) -> dict[str, Any]:
     reached = [r for r in runs if r.in_reach]
     fixed = [r for r in reached if not math.isnan(r.max_first_lap_m)]
     met = [r for r in fixed if r.max_first_lap_m <= SWITCH_TARGET_M and not r.line_lost]
+    settled = [r for r in fixed if r.max_second_lap_m <= SWITCH_TARGET_M and not r.line_lost]
     by_time: dict[str, Any] = {}
     for t in sorted({r.switch_s for r in runs}):
         at = [r for r in runs if r.switch_s == t]
@@ -228,6 +232,7 @@ def switch_summary(runs: list[SwitchRun]) -> dict[str, Any]:
         "in_reach": len(reached),
         "fixed": len(fixed),
         "met": len(met),
+        "settled": len(settled),
         "max_first_lap_cm": spread([_cm(r.max_first_lap_m) for r in fixed]).as_dict(),
         "max_second_lap_cm": spread([_cm(r.max_second_lap_m) for r in fixed]).as_dict(),
         "first_fix_after_s": spread([r.first_fix_after_s for r in fixed]).as_dict(),
@@ -362,6 +367,7 @@ def run(ctx: Context) -> Section:
         "profile",
         "switches in reach",
         "met (≤ 5 cm, line kept)",
+        "within 5 cm from a lap on",
         "first fix after, s",
         "max offset, lap from the first fix, cm",
         "max offset, the lap after, cm",
@@ -378,6 +384,7 @@ def run(ctx: Context) -> Section:
                 p,
                 f"{s['in_reach']} of {s['runs']}",
                 f"{s['met']} of {s['in_reach']}",
+                f"{s['settled']} of {s['in_reach']}",
                 _cell(s["first_fix_after_s"], 1),
                 _cell(s["max_first_lap_cm"]),
                 _cell(s["max_second_lap_cm"]),
@@ -392,6 +399,14 @@ def run(ctx: Context) -> Section:
                 f"{p} profile, switched on within the bar's reach: {s['met']} of "
                 f"{s['in_reach']} runs within {_cm(SWITCH_TARGET_M):g} cm over the lap from "
                 f"the first fix (worst {s['max_first_lap_cm']['max']:.2f} cm)",
+            )
+        )
+        lines.append(
+            verdict(
+                s["settled"] == s["in_reach"] and s["in_reach"] > 0,
+                f"{p} profile, switched on within the bar's reach: {s['settled']} of "
+                f"{s['in_reach']} runs within {_cm(SWITCH_TARGET_M):g} cm from one lap after "
+                f"the first fix on, the line kept",
             )
         )
     time_header = ["profile", "switch at, s", "in reach", "offset at the switch, cm"]

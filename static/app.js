@@ -23,9 +23,11 @@ const PAPER_TABLE3 = {
 const SWITCHES = ["heading_filter", "fuzzy_pid", "nail_correction"];
 const MAX_NAIL_ROWS = 12;
 const MAX_EVENT_ROWS = 12;
-// What the vehicle does about a lost line (navigation.line.response), as a driver reads it.
+// What the vehicle does about a lost or uncertain line (navigation.line.response), as a driver
+// reads it.
 const RESPONSE_TEXT = {
   stop: "stopped, alarm raised", sweep: "sweeping for the line", none: "driving on without it",
+  standstill: "stopped to read the gyro's drift at rest",
 };
 const TABLE_PERIOD_MS = 100; // tables and the seek bar: at most ten times a second
 const PAGE_FRAMES = 5000; // the frames endpoint's largest page
@@ -673,10 +675,13 @@ const READOUT = [
   ["stalled", (r) => (r.stalled ? "STALLED" : "no")],
 ];
 
-// A row's guide line in words: its state, what is done about a lost one, misses and σ.
+// A row's guide line in words: its state, what is done about it (a lost line, a fix window's
+// standstill), misses and σ.
 function lineText(r) {
   const parts = [r.line_state];
-  if (r.line_state === "lost") parts.push(RESPONSE_TEXT[r.line_response] || r.line_response);
+  if (r.line_state === "lost" || r.line_response === "standstill") {
+    parts.push(RESPONSE_TEXT[r.line_response] || r.line_response);
+  }
   if (r.line_state !== "off") {
     if (r.missed_in_row) parts.push(`${r.missed_in_row} missed in a row`);
     parts.push(`σ⊥ ${fmt(r.cross_sigma_mm, 1)} mm`);

@@ -18,7 +18,10 @@ the chord to the next one. Until that second nail σ_c grows with the heading's 
 conventional drive, degrees: a metre on, beyond the capture range) and says only that the nail
 *may* go by unseen; whether it does is what the window waits to see, for that one nail: a map
 nail passed without a fix after the window's first fix ends it as ``lost`` at once (the vehicle
-is then off by at most the heading's error over one nail spacing).
+is then off by at most the heading's error over one nail spacing). Where that error may well
+carry the second nail beyond the bar's reach, the window's response is ``standstill`` for a
+moment: the vehicle stops while the gyro's drift is read at rest, which fixes most of the
+heading's error after a conventional drive (``window_standstill_s``).
 
 On entering ``lost`` the response is the configured one (``stop``, ``sweep`` or ``none`` for
 ``continue``); a fix that locks the line again ends it. Each change is recorded as a
@@ -40,6 +43,9 @@ WINDOW_FIXES = 2
 
 #: What the vehicle does about a lost line, by the configured ``on_lost``.
 RESPONSES = {"stop": "stop", "sweep": "sweep", "continue": "none"}
+#: The response of a fix window whose first fix left the heading uncertain: the vehicle stops
+#: while the gyro's drift is read at rest (:class:`twin.nail_navigation.NailNavigation`).
+STANDSTILL = "standstill"
 
 
 class LineWatch:
@@ -90,6 +96,11 @@ class LineWatch:
     def lost_by_sigma_m(self) -> float:
         """σ_c beyond which the line is lost, m."""
         return self._lost_sigma
+
+    @property
+    def degraded_by_sigma_m(self) -> float:
+        """σ_c beyond which the line is degraded, m."""
+        return self._degraded_sigma
 
     def status(self) -> LineStatus:
         return LineStatus(
@@ -171,7 +182,7 @@ class LineWatch:
             self._window_fixes_left = 0  # a window that ends as lost is over
         if state == LOST and self.state != LOST:
             self.response = self._lost_response
-        elif state != LOST and self.response != "sweep":
+        elif state != LOST and self.response not in ("sweep", STANDSTILL):
             self.response = "none"
         self._enter(state, t, why, estimate)
 

@@ -76,7 +76,7 @@ from pydantic import Field
 
 from twin.fix_filter import EX, EY, HEADING, SCALE, FixFilter, FixUpdate
 from twin.frozen import FrozenModel
-from twin.line_watch import LineWatch
+from twin.line_watch import STANDSTILL, LineWatch
 from twin.magnets import (
     BarReading,
     Calibration,
@@ -120,6 +120,16 @@ MOVING_PASS_SPAN_M = 0.005
 ASSOCIATION_SIGMAS = 3.0
 #: The smallest turn whose gyro and encoder angles are weighed against each other, rad.
 MIN_MEASURED_TURN_RAD = 0.2
+#: A window's standstill: the encoders' speed and turn rate below which the vehicle is at rest,
+#: m/s and rad/s (the wheel loops hold a halted vehicle to a few millimetres a second).
+REST_SPEED_M_S = 0.005
+REST_TURN_RATE_RAD_S = 0.01
+#: How long the vehicle must have been at rest before the gyro's output is taken, s: the
+#: inertial unit's output latency and the braking's last wobble are over by then.
+REST_SETTLE_S = 0.3
+#: A standstill not completed within this much time past its length is given up, s (the
+#: vehicle did not come to rest).
+STANDSTILL_GRACE_S = 5.0
 #: The flattest calibration slope a table reading is weighed with, as a share of the centre's.
 MIN_SLOPE_FRACTION = 0.05
 
@@ -344,6 +354,22 @@ class NailNavigationConfig(FrozenModel):
         le=100,
         description="Nails swept without a fix before the vehicle stops with the alarm raised.",
     )
+    window_standstill_s: float = Field(
+        2.0,
+        ge=0.0,
+        le=60.0,
+        description=(
+            "After a fresh fix window's first fix (the correction switched on mid-run, a search "
+            "after a loss), when the heading is still so uncertain that the estimate's σ across "
+            "the path one nail spacing ahead passes degraded_sigma_fraction of the bar's range, "
+            "the vehicle stops this long, s, and weighs the gyro's output at rest, which is its "
+            "drift alone, against the encoders': one nail fixes the position, not the heading, "
+            "and after a conventional drive most of the heading's error is the drift over the "
+            "time driven, which the covariance carries. With the noise of "
+            "heading_noise_rad_per_sqrt_s, 2 s read the drift to about 0.02 °/s. 0: drive on. "
+            "Only with the heading fix on."
+        ),
+    )
 
 
 @dataclass(slots=True)
@@ -411,6 +437,8 @@ class NailNavigation:
         # A turn under way when the turn watch (re)starts is not measured (:meth:`turn_step`).
         self._turn_cut = False
         self._turn_rate = navigation.turn_rate_threshold_rad_s
+        self._standstill_s = navigation.window_standstill_s if nails.heading_fix else 0.0
+        self._end_standstill()
         self._drift_change_sigma = navigation.drift_change_sigma_dps * DEG
         self._suspect = False
         self._learn_turns = navigation.learn_from_turns and nails.heading_fix
@@ -469,6 +497,7 @@ class NailNavigation:
         self._samples.clear()
         self._watched.clear()
         self._end_turn()
+        self._end_standstill()
         self._suspect = False
         nav = self._nav
         self.fixes.forget_gyro_errors(
@@ -494,6 +523,7 @@ class NailNavigation:
         self._samples.clear()
         self._watched.clear()
         self._end_turn()
+        self._end_standstill()
         self._turn_cut = True
         self._suspect = False
         self.line.open_window(t, estimate.pose(), reason)
@@ -517,7 +547,14 @@ class NailNavigation:
         summed; when the turn ends, their difference is weighed as a measurement of the gyro's
         scale factor (and drift) left: z = Σ(Δψ_g − drift removed) − Σ Δψ_odo
         = s·Δψ_g + β·T + ε, H = [0, 0, 0, T, Δψ_g]. A turn already under way when a fix window
-        opens (:meth:`open_window`) is not weighed: only a whole turn is."""
+        opens (:meth:`open_window`) is not weighed: only a whole turn is.
+
+        While a window's standstill is wanted (:attr:`standstill_wanted`) the same angles are
+        summed over the time at rest and weighed as one measurement when it is long enough."""
+        if self._standstill_wanted:
+            self._standstill_step(
+                estimate, distance_m, odometry_turn_rad, gyro_turn_rad, drift_removed_rad, dt_s
+            )
         if abs(gyro_turn_rad) > self._turn_rate * dt_s:
             self._turn_gyro += gyro_turn_rad
             self._turn_odometry += odometry_turn_rad
@@ -559,6 +596,66 @@ class NailNavigation:
         )
         h = np.array([0.0, 0.0, 0.0, duration, turned])
         result = fixes.update(h, innovation, variance, nav.gate_sigmas, self._gains_full)
+        if result.applied:
+            self._apply(result, estimate)
+
+    @property
+    def standstill_wanted(self) -> bool:
+        """A fresh window's first fix left the heading uncertain: the vehicle is to stop, so
+        that the gyro's drift is read at rest (``window_standstill_s``)."""
+        return self._standstill_wanted
+
+    def _begin_standstill(self) -> None:
+        self._end_standstill()
+        self._standstill_wanted = True
+        self.line.response = STANDSTILL
+
+    def _end_standstill(self) -> None:
+        self._standstill_wanted = False
+        self._still_gyro = self._still_odometry = self._still_drift_removed = 0.0
+        self._still_time = self._still_travel = self._rest_time = self._waited = 0.0
+
+    def _standstill_step(
+        self,
+        estimate: NavigationEstimate,
+        distance_m: float,
+        odometry_turn_rad: float,
+        gyro_turn_rad: float,
+        drift_removed_rad: float,
+        dt_s: float,
+    ) -> None:
+        """One navigation step of a window's standstill: at rest and settled, the gyro's and
+        the encoders' angles are summed; after ``window_standstill_s`` of them their difference
+        is weighed as the turn's is, z = Σ(Δψ_g − drift removed) − Σ Δψ_odo = β·T + s·Δψ_g + ε,
+        with ε's variance the heading's wander over T and the encoders' yaw over the travel."""
+        self._waited += dt_s
+        at_rest = (
+            abs(distance_m) <= REST_SPEED_M_S * dt_s
+            and abs(odometry_turn_rad) <= REST_TURN_RATE_RAD_S * dt_s
+        )
+        self._rest_time = self._rest_time + dt_s if at_rest else 0.0
+        if self._rest_time > REST_SETTLE_S:
+            self._still_gyro += gyro_turn_rad
+            self._still_odometry += odometry_turn_rad
+            self._still_drift_removed += drift_removed_rad
+            self._still_travel += abs(distance_m)
+            self._still_time += dt_s
+        if self._still_time < self._standstill_s:
+            if self._waited > self._standstill_s + REST_SETTLE_S + STANDSTILL_GRACE_S:
+                self._end_standstill()
+                self.line.response = "none"
+            return
+        nav = self._nav
+        duration = self._still_time
+        turned = self._still_gyro
+        innovation = turned - self._still_drift_removed - self._still_odometry
+        variance = (nav.heading_noise_rad_per_sqrt_s**2) * duration + (
+            nav.odometry_yaw_sigma_rad_per_m * self._still_travel
+        ) ** 2
+        self._end_standstill()
+        self.line.response = "none"
+        h = np.array([0.0, 0.0, 0.0, duration, turned])
+        result = self.fixes.update(h, innovation, variance, nav.gate_sigmas, self._gains_full)
         if result.applied:
             self._apply(result, estimate)
 
@@ -876,6 +973,12 @@ class NailNavigation:
             heading_correction=heading_correction,
         )
         line.fixed(t, estimate.pose())
+        if line.window_open and self._standstill_s > 0.0:
+            # Where the next nail will be read, as far as the estimate knows its heading now.
+            lever = a + self._config.spacing_m
+            ahead = math.sqrt(max(fixes.across_variance(estimate.yaw, lever), 0.0))
+            if ahead > line.degraded_by_sigma_m:
+                self._begin_standstill()
 
     # ----------------------------------------------------------------------- the misses
 

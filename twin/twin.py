@@ -43,6 +43,7 @@ from twin.drive import DriveTrain, WheelDrive
 from twin.frames import wrap_angle
 from twin.guidance import PathFollower
 from twin.heading_filter import HeadingFilter
+from twin.line_watch import STANDSTILL
 from twin.magnets import SensorBar, calibrate
 from twin.metrics import PathTracking
 from twin.nail_navigation import NailNavigation
@@ -291,6 +292,9 @@ class Twin:
             follower.halt()
         elif response == "sweep":
             self._sweep_for_line()
+        elif response == STANDSTILL:
+            self._sweeping = False
+            follower.halt()
         else:
             if self._sweeping:
                 self._sweeping = False

@@ -15,7 +15,7 @@ import pytest
 from experiments import main
 from experiments.drive import MAX_OFFSET, X_DEV, Y_DEV, SilentLossWatch, drive
 from experiments.endurance import path_configs
-from experiments.midrun import drift_step, switch_on
+from experiments.midrun import SwitchRun, drift_step, switch_on, switch_summary
 from twin import ModeConfig, PathConfig, Twin, TwinConfig
 from twin import Path as PlannedPath
 
@@ -131,8 +131,43 @@ def test_switched_on_within_reach_the_vehicle_is_back_within_a_lap() -> None:
     assert not run.line_lost and not run.silent_loss and run.end_state == "locked"
 
 
+def test_the_switch_summary_counts_runs_met_and_settled_within_a_lap() -> None:
+    """Met: within 5 cm over the lap from the first fix; settled: over the lap after it. A run
+    that lost the line is neither; one beyond the bar's reach is not counted."""
+
+    def run(
+        seed: int, first: float, second: float, lost: bool = False, off: float = 0.02
+    ) -> SwitchRun:
+        return SwitchRun(
+            seed,
+            6.0,
+            off,
+            0.045,
+            1.0,
+            off,
+            first,
+            second,
+            lost,
+            lost,
+            False,
+            0.0,
+            "lost" if lost else "locked",
+        )
+
+    summary = switch_summary(
+        [
+            run(0, 0.03, 0.01),
+            run(1, 0.058, 0.012),  # switched on 4.5 cm off: above 5 cm as it steers back
+            run(2, 0.09, 0.0, lost=True),
+            run(3, 0.2, 0.01, off=0.08),  # beyond the reach
+        ]
+    )
+    assert summary["in_reach"] == 3 and summary["met"] == 1 and summary["settled"] == 2
+    assert [r["seed"] for r in summary["not_met"]] == [1, 2]
+
+
 def test_switched_on_beyond_reach_the_line_is_lost_with_the_alarm() -> None:
-    run = switch_on(TwinConfig(mode=ModeConfig.improved()), 1, 15.0)
+    run = switch_on(TwinConfig(mode=ModeConfig.improved()), 2, 10.0)  # 13.7 cm off
     assert not run.in_reach
     assert run.line_lost and run.stopped_by_alarm and not run.silent_loss
 

@@ -80,6 +80,10 @@ def test_the_line_watch_states() -> None:
     assert watch.state == "degraded" and watch.window_open
     watch.judge(8.0, here)  # σ does not end a window: only nails missed do
     assert watch.state == "degraded"
+    watch.response = "standstill"  # kept while the window's standstill lasts
+    watch.judge(8.5, here)
+    assert watch.response == "standstill" and watch.degraded_by_sigma_m == 0.015
+    watch.response = "none"
     watch.switch_off(9.0, here)
     assert watch.state == "off"
     events = watch.take_events()
@@ -192,6 +196,70 @@ def test_switched_on_mid_run_the_line_is_acquired(seed: int, switch_s: float) ->
     assert watch.worst_cross_track_m <= 0.05
     assert "lost" not in watch.states
     assert watch.snap.line.state == "locked"
+
+
+def test_a_heading_left_degrees_off_is_fixed_by_a_standstill_after_the_first_nail() -> None:
+    """Seed 20, conventional for 10 s: 5.2 cm off the path and the heading 4.3° off, in the
+    first corner. The first nail fixes the position, not the heading (its σ stays about 5°):
+    the vehicle stops, the gyro's drift is read at rest, and through the covariance the heading
+    comes within 2° of the truth; the chord to the next nail locks the line. Driven on without
+    the standstill, it reaches that nail some 10 cm off, beyond the bar's capture range: the
+    nail goes by unread and the window ends as lost, the vehicle stopped with the alarm."""
+    ends: dict[float, tuple[Watch, list[str], float, float]] = {}
+    for standstill_s in (2.0, 0.0):
+        config = navigation(
+            TwinConfig(mode=ModeConfig.conventional()), window_standstill_s=standstill_s
+        )
+        twin = Twin(config, seed=20)
+        at_switch = twin.run_for(10.0)
+        assert abs(at_switch.cross_track_m) > 0.045
+        twin.set_mode(ModeConfig.improved())
+        watch = Watch(twin)
+        responses = [watch.snap.line.response]
+        heading_after = math.nan
+        at_rest_s = 0.0
+        while watch.snap.t_s < 40.0 and watch.snap.line.response != "stop":
+            snap = twin.advance(10)
+            watch.snap = snap
+            watch.nail_events += snap.nail_events
+            watch.line_events += snap.line_events
+            if snap.line.response != responses[-1]:
+                if responses[-1] == "standstill":
+                    error = math.remainder(snap.estimate.yaw_rad - snap.true_pose.yaw_rad, math.tau)
+                    heading_after = abs(error)
+                responses.append(snap.line.response)
+            if snap.line.response == "standstill" and snap.v_cmd_m_s == snap.omega_cmd_rad_s == 0:
+                at_rest_s += 0.01
+        ends[standstill_s] = (watch, responses, heading_after, at_rest_s)
+    still, responses, heading_after, at_rest_s = ends[2.0]
+    assert responses == ["none", "standstill", "none"]
+    assert at_rest_s >= 2.0  # braked, then held still while the drift was read
+    assert heading_after < math.radians(2.0)
+    fixes = [e for e in still.nail_events if e.decision == "applied"]
+    assert len(fixes) >= 3 and fixes[0].heading_sigma_rad > math.radians(3.0)
+    assert still.snap.line.state == "locked" and "lost" not in still.states
+    assert abs(still.snap.cross_track_m) < 0.02
+    driven, responses, _, _ = ends[0.0]
+    assert responses == ["none", "stop"] and driven.snap.line.state == "lost"
+    assert any(e.kind == "missed" for e in driven.nail_events)
+
+
+def test_a_standstill_the_vehicle_never_comes_to_is_given_up() -> None:
+    """A standstill is wanted but the encoders keep moving: after its length, the settling and
+    the grace it is given up, and the window drives on."""
+    twin = Twin(TwinConfig(), seed=0)
+    nails = twin._nails
+    estimate = twin._estimate
+    nails.line.open_window(0.0, estimate.pose(), "switched on")
+    nails._begin_standstill()
+    assert nails.standstill_wanted and nails.line.response == "standstill"
+    dt = 0.01
+    for _ in range(int((2.0 + 0.3 + 5.0) / dt) - 5):
+        nails.turn_step(estimate, 0.005, 0.0, 0.0, 0.0, dt)  # 0.5 m/s: not at rest
+    assert nails.standstill_wanted
+    for _ in range(10):
+        nails.turn_step(estimate, 0.005, 0.0, 0.0, 0.0, dt)
+    assert not nails.standstill_wanted and nails.line.response == "none"
 
 
 # ---------------------------------------------------------------- keeping the line
