@@ -75,6 +75,7 @@ from typing import Literal
 import numpy as np
 from pydantic import Field, model_validator
 
+from twin import kernels
 from twin.frames import wrap_angle
 from twin.frozen import FrozenModel
 from twin.paths import Path
@@ -432,15 +433,18 @@ class PathFollower:
             if blend[k] > 0.0:
                 r_end[j] = blend[k]
                 phi_end[j] = turns[k]
-        self._r_start, self._phi_start = r_start, phi_start
-        self._r_end, self._phi_end = r_end, phi_end
+        # The segments as the compiled reference takes them (twin.kernels.guide_reference).
+        zones = np.zeros((kernels.ZONE_ROWS, m))
+        zones[kernels.ZONE_UX] = path.segment_vectors[:, 0] / path.segment_lengths
+        zones[kernels.ZONE_UY] = path.segment_vectors[:, 1] / path.segment_lengths
+        zones[kernels.ZONE_HEADING] = path.segment_headings
+        zones[kernels.ZONE_R_START] = r_start
+        zones[kernels.ZONE_PHI_START] = phi_start
+        zones[kernels.ZONE_R_END] = r_end
+        zones[kernels.ZONE_PHI_END] = phi_end
+        self._zones = zones
+        self._search_arrays = path.search_arrays
         self._seg_s: list[float] = path.s.tolist()
-        self._seg_len = lengths
-        self._seg_heading: list[float] = path.segment_headings.tolist()
-        self._seg_ux: list[float] = (path.segment_vectors[:, 0] / path.segment_lengths).tolist()
-        self._seg_uy: list[float] = (path.segment_vectors[:, 1] / path.segment_lengths).tolist()
-        self._seg_ax: list[float] = path.segment_starts[:, 0].tolist()
-        self._seg_ay: list[float] = path.segment_starts[:, 1].tolist()
 
         # Speed caps, piecewise constant: over each rounded vertex (split between the end of
         # one segment and the start of the next) and cruise on the rest of each segment.
@@ -609,26 +613,14 @@ class PathFollower:
     def _reference(
         self, x: float, y: float, lo: float, hi: float
     ) -> tuple[float, float, float, float]:
-        """Station, signed offset, reference heading and curvature for the pose, in [lo, hi]."""
-        s_u, _d2, j, along = self.path.search(x, y, lo, hi)
+        """Station, signed offset, reference heading and curvature for the pose, in [lo, hi]
+        (:func:`twin.kernels.guide_reference`)."""
         # Offset from the segment's line: beyond a stop or behind the last corner the vehicle is
         # measured across the leg it is on, not by its distance to the vertex.
-        e = self._seg_ux[j] * (y - self._seg_ay[j]) - self._seg_uy[j] * (x - self._seg_ax[j])
-        heading = self._seg_heading[j]
-        kappa = 0.0
-        r0 = self._r_start[j]
-        if r0 > 0.0 and along < r0:
-            phi = self._phi_start[j]
-            heading += phi * (along - r0) / (2.0 * r0)
-            kappa = phi / (2.0 * r0)
-        else:
-            r1 = self._r_end[j]
-            start_end_zone = self._seg_len[j] - r1
-            if r1 > 0.0 and along > start_end_zone:
-                phi = self._phi_end[j]
-                heading += phi * (along - start_end_zone) / (2.0 * r1)
-                kappa = phi / (2.0 * r1)
-        return s_u, e, heading, kappa
+        closed, length, segments, stations, snap = self._search_arrays
+        return kernels.guide_reference(
+            float(x), float(y), lo, hi, closed, length, segments, stations, snap, self._zones
+        )
 
     def _profile_speed(self, s_u: float) -> float:
         path = self.path

@@ -710,6 +710,156 @@ def path_nearest(
     return _search_range(x, y, 0.0, stations[stations.size - 1], 0.0, segments, stations)
 
 
+@_compiled
+def _point_fields(
+    x: float,
+    y: float,
+    found: tuple[float, float, int, float],
+    closed: bool,
+    length: float,
+    segments: FloatArray,
+) -> tuple[float, float, float, float, int]:
+    """A search's result as :meth:`twin.paths.Path.nearest_fields` gives it: the station
+    (wrapped into [0, L) on a closed path), the point, the signed offset and the segment."""
+    s_u, d2, i, along = found
+    s = s_u
+    if closed:
+        s = s_u % length
+        if s >= length:
+            s = 0.0
+    dx = segments[SEGMENT_DX, i]
+    dy = segments[SEGMENT_DY, i]
+    t = along / segments[SEGMENT_LENGTH, i]
+    nx = segments[SEGMENT_AX, i] + t * dx
+    ny = segments[SEGMENT_AY, i] + t * dy
+    cross = dx * (y - ny) - dy * (x - nx)
+    dist = math.sqrt(d2)
+    return s, nx, ny, -dist if cross < 0.0 else dist, i
+
+
+@_compiled
+def _hinted_search(
+    x: float,
+    y: float,
+    hint_s: float,
+    window: float,
+    closed: bool,
+    length: float,
+    segments: FloatArray,
+    stations: FloatArray,
+    snap: float,
+) -> tuple[float, float, int, float]:
+    """The search over the stations within ``window`` of ``hint_s`` (brought onto the path)."""
+    hint = hint_s % length if closed else min(max(hint_s, 0.0), length)
+    return path_search(x, y, hint - window, hint + window, closed, length, segments, stations, snap)
+
+
+@_compiled
+def path_point(
+    x: float,
+    y: float,
+    hint_s: float,
+    window: float,
+    closed: bool,
+    length: float,
+    segments: FloatArray,
+    stations: FloatArray,
+    snap: float,
+) -> tuple[float, float, float, float, int]:
+    """The nearest point of a path (:meth:`twin.paths.Path.nearest_fields`): (s, x, y, signed
+    offset, segment), searched within ``window`` of ``hint_s``, or over the whole path when
+    ``window`` is negative."""
+    if window < 0.0:
+        found = path_nearest(x, y, segments, stations)
+    else:
+        found = _hinted_search(x, y, hint_s, window, closed, length, segments, stations, snap)
+    return _point_fields(x, y, found, closed, length, segments)
+
+
+@_compiled
+def path_reference(
+    x: float,
+    y: float,
+    progress: float,
+    window: float,
+    slack: float,
+    closed: bool,
+    length: float,
+    segments: FloatArray,
+    stations: FloatArray,
+    snap: float,
+) -> tuple[float, float, float, float, bool]:
+    """The reference point of a moving position (:class:`twin.metrics.PathReference`): the
+    nearest point within ``window`` of the progress, re-seated on the whole path's nearest
+    point where that is nearer by more than ``slack``; the progress moved to it if it lies
+    ahead (by less than half a lap on a closed path). (progress, x_ref, y_ref, signed offset,
+    whether it was re-seated.)"""
+    s, ref_x, ref_y, cross, _i = _point_fields(
+        x,
+        y,
+        _hinted_search(x, y, progress, window, closed, length, segments, stations, snap),
+        closed,
+        length,
+        segments,
+    )
+    whole = path_nearest(x, y, segments, stations)
+    reseated = math.sqrt(whole[1]) < abs(cross) - slack
+    if reseated:
+        s, ref_x, ref_y, cross, _i = _point_fields(x, y, whole, closed, length, segments)
+    ahead = s - progress
+    if closed:
+        half = 0.5 * length
+        ahead = (ahead + half) % length - half
+    if ahead > 0.0:
+        progress = s
+    return progress, ref_x, ref_y, cross, reseated
+
+
+#: A path follower's segments (:class:`~twin.guidance.PathFollower`), rows by segment: the unit
+#: vector along it (x, y), its heading, and the rounding of the vertex at its start (half-length
+#: r, 0 for none, and turn φ) and at its end.
+ZONE_UX, ZONE_UY, ZONE_HEADING, ZONE_R_START, ZONE_PHI_START, ZONE_R_END, ZONE_PHI_END = range(7)
+ZONE_ROWS = 7
+
+
+@_compiled
+def guide_reference(
+    x: float,
+    y: float,
+    lo: float,
+    hi: float,
+    closed: bool,
+    length: float,
+    segments: FloatArray,
+    stations: FloatArray,
+    snap: float,
+    zones: FloatArray,
+) -> tuple[float, float, float, float]:
+    """The path follower's reference for the pose (:meth:`twin.guidance.PathFollower._reference`):
+    the station of the nearest point among s ∈ [lo, hi], the signed offset from the line of its
+    segment, and the reference heading and curvature (turning linearly with s over a rounded
+    vertex)."""
+    s_u, _d2, j, along = path_search(x, y, lo, hi, closed, length, segments, stations, snap)
+    e = zones[ZONE_UX, j] * (y - segments[SEGMENT_AY, j]) - zones[ZONE_UY, j] * (
+        x - segments[SEGMENT_AX, j]
+    )
+    heading = zones[ZONE_HEADING, j]
+    kappa = 0.0
+    r0 = zones[ZONE_R_START, j]
+    if r0 > 0.0 and along < r0:
+        phi = zones[ZONE_PHI_START, j]
+        heading += phi * (along - r0) / (2.0 * r0)
+        kappa = phi / (2.0 * r0)
+    else:
+        r1 = zones[ZONE_R_END, j]
+        start_end_zone = segments[SEGMENT_LENGTH, j] - r1
+        if r1 > 0.0 and along > start_end_zone:
+            phi = zones[ZONE_PHI_END, j]
+            heading += phi * (along - start_end_zone) / (2.0 * r1)
+            kappa = phi / (2.0 * r1)
+    return s_u, e, heading, kappa
+
+
 # ----------------------------------------------------------------------------- fix filter
 
 

@@ -27,6 +27,7 @@ error of its own: a labelled option of the metric, for comparing with a measured
 import math
 from dataclasses import dataclass
 
+from twin import kernels
 from twin.frames import wrap_angle
 from twin.noise import NormalStream, spawn_generators
 from twin.paths import Path
@@ -45,10 +46,10 @@ class PathReference:
     searched in a window around the progress so far, re-seated on the nearest point of the whole
     path where that is nearer, the progress kept monotonic."""
 
-    __slots__ = ("_path", "reseated", "s")
+    __slots__ = ("_closed", "_length", "_segments", "_snap", "_stations", "reseated", "s")
 
     def __init__(self, path: Path) -> None:
-        self._path = path
+        self._closed, self._length, self._segments, self._stations, self._snap = path.search_arrays
         #: The progress along the path, m (in [0, L) on a closed path).
         self.s = 0.0
         #: How many samples were re-seated on the nearest point of the whole path.
@@ -56,22 +57,22 @@ class PathReference:
 
     def nearest(self, x: float, y: float) -> tuple[float, float, float]:
         """The reference point for (x, y) and the signed offset from it: (x_ref, y_ref,
-        cross_track_m), cross-track positive left of the direction of travel."""
-        path = self._path
-        s, ref_x, ref_y, cross, _heading, _segment = path.nearest_fields(
-            x, y, self.s, TRUTH_SEARCH_WINDOW_M
+        cross_track_m), cross-track positive left of the direction of travel.
+        (:func:`twin.kernels.path_reference`.)"""
+        self.s, ref_x, ref_y, cross, reseated = kernels.path_reference(
+            float(x),
+            float(y),
+            self.s,
+            TRUTH_SEARCH_WINDOW_M,
+            RESEAT_SLACK_M,
+            self._closed,
+            self._length,
+            self._segments,
+            self._stations,
+            self._snap,
         )
-        # The whole path's nearest point is worked out in full only when it is taken.
-        if path.distance(x, y) < abs(cross) - RESEAT_SLACK_M:
+        if reseated:
             self.reseated += 1
-            s, ref_x, ref_y, cross, _heading, _segment = path.nearest_fields(x, y)
-        ahead = s - self.s
-        if path.closed:
-            # Ahead by less than half a lap counts as ahead; the rest lies behind.
-            half = 0.5 * path.length
-            ahead = (ahead + half) % path.length - half
-        if ahead > 0.0:
-            self.s = s
         return ref_x, ref_y, cross
 
 

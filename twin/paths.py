@@ -446,24 +446,28 @@ class Path:
         window_m: float | None = None,
     ) -> tuple[float, float, float, float, float, int]:
         """:meth:`nearest`'s fields as a tuple (s, x, y, cross_track_m, heading, segment),
-        without building the record (for the callers that sample it at every step)."""
+        without building the record (for the callers that sample it at every step).
+        (:func:`twin.kernels.path_point`.)"""
         if hint_s is None:
-            s_u, d2, i, along = kernels.path_nearest(
-                float(x), float(y), self._segments, self._stations
-            )
+            hint = 0.0
+            w = -1.0  # the whole path
         else:
-            w = 0.5 if window_m is None else window_m
+            hint = float(hint_s)
+            w = 0.5 if window_m is None else float(window_m)
             if not (w >= 0.0):
                 raise ValueError(f"window_m must be non-negative, got {window_m}")
-            hint = hint_s % self.length if self.closed else min(max(hint_s, 0.0), self.length)
-            s_u, d2, i, along = self.search(x, y, hint - w, hint + w)
-        s = self.wrap_s(s_u) if self.closed else s_u
-        t = along / self._len[i]
-        nx = self._ax[i] + t * self._dx[i]
-        ny = self._ay[i] + t * self._dy[i]
-        cross = self._dx[i] * (y - ny) - self._dy[i] * (x - nx)
-        dist = math.sqrt(d2)
-        return s, nx, ny, -dist if cross < 0.0 else dist, self._heading[i], i
+        s, nx, ny, cross, i = kernels.path_point(
+            float(x),
+            float(y),
+            hint,
+            w,
+            self.closed,
+            self.length,
+            self._segments,
+            self._stations,
+            self._snap,
+        )
+        return s, nx, ny, cross, self._heading[i], i
 
     def distance(self, x: float, y: float) -> float:
         """The distance from (x, y) to the nearest point of the whole path, m (the magnitude
@@ -493,6 +497,13 @@ class Path:
             self._stations,
             self._snap,
         )
+
+    @property
+    def search_arrays(self) -> tuple[bool, float, FloatArray, FloatArray, float]:
+        """What the compiled searches of :mod:`twin.kernels` take after the query: whether the
+        path is closed, its length, its segments, its vertex stations and the snap of a station
+        onto a vertex (:meth:`lap_and_station`)."""
+        return self.closed, self.length, self._segments, self._stations, self._snap
 
     def lap_and_station(self, s_unwrapped: float) -> tuple[float, float]:
         """The start k·L of the lap an unwrapped station of a closed path lies in, and its
