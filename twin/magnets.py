@@ -491,26 +491,40 @@ class SensorBar:
 
     def _output(self, f1: float, f2: float) -> BarReading:
         """Clip each channel at the field range, then the output chain and the ADC."""
+        # Comparisons rather than min() and max(): this runs at every reading near a nail, and
+        # the builtins' calls cost more than the rest of it. A NaN field passes through as
+        # min(max(·)) would pass it, unclipped.
         clip = self._clip
-        clipped_1 = abs(f1) > clip
-        clipped_2 = abs(f2) > clip
-        f1 = min(max(f1, -clip), clip)
-        f2 = min(max(f2, -clip), clip)
+        if f1 > clip:
+            f1, clipped_1 = clip, True
+        elif f1 < -clip:
+            f1, clipped_1 = -clip, True
+        else:
+            clipped_1 = False
+        if f2 > clip:
+            f2, clipped_2 = clip, True
+        elif f2 < -clip:
+            f2, clipped_2 = -clip, True
+        else:
+            clipped_2 = False
         lsb = self._lsb
         top = self._max_code
         code_1 = round((self._mid + self._gain * f1) / lsb)
         code_2 = round((self._mid + self._gain * f2) / lsb)
-        clipped_1 = clipped_1 or code_1 <= 0 or code_1 >= top
-        clipped_2 = clipped_2 or code_2 <= 0 or code_2 >= top
-        return BarReading(
-            field_left_gauss=f1,
-            field_right_gauss=f2,
-            u1_v=min(max(code_1, 0), top) * lsb,
-            u2_v=min(max(code_2, 0), top) * lsb,
-            clipped_left=clipped_1,
-            clipped_right=clipped_2,
-            sum_gauss=f1 + f2,
-        )
+        if code_1 <= 0:
+            u1, clipped_1 = 0.0, True
+        elif code_1 >= top:
+            u1, clipped_1 = top * lsb, True
+        else:
+            u1 = code_1 * lsb
+        if code_2 <= 0:
+            u2, clipped_2 = 0.0, True
+        elif code_2 >= top:
+            u2, clipped_2 = top * lsb, True
+        else:
+            u2 = code_2 * lsb
+        # In the order of BarReading's fields (positional arguments are the cheaper call).
+        return BarReading(f1, f2, u1, u2, clipped_1, clipped_2, f1 + f2)
 
 
 def nail_offsets_in_bar(

@@ -53,16 +53,23 @@ class NormalStream:
 
     def _draw(self) -> None:
         self._array = self._rng.standard_normal(self._size)
-        # Python floats for next(): reading them is cheaper than indexing the array.
-        self._block = self._array.tolist()
+        # Listed as Python floats on the first next() of the block (reading them is cheaper than
+        # indexing the array); a block only a compiled loop reads is never listed.
+        self._block = []
         self._index = 0
 
     def next(self) -> float:
         """The next N(0, 1) sample."""
-        if self._index >= self._size:
-            self._draw()
-        value = self._block[self._index]
-        self._index += 1
+        index = self._index
+        try:
+            value = self._block[index]
+        except IndexError:
+            if index >= self._size:
+                self._draw()
+                index = 0
+            self._block = self._array.tolist()
+            value = self._block[index]
+        self._index = index + 1
         return value
 
     def take_block(self) -> tuple[npt.NDArray[np.float64], int]:

@@ -148,7 +148,7 @@ class VehicleTruth:
     @property
     def x(self) -> float:
         """True x of the drive axle's midpoint, m."""
-        return float(self._s[kernels.TRUTH_X])
+        return self._s.item(kernels.TRUTH_X)
 
     @x.setter
     def x(self, value: float) -> None:
@@ -157,7 +157,7 @@ class VehicleTruth:
     @property
     def y(self) -> float:
         """True y of the drive axle's midpoint, m."""
-        return float(self._s[kernels.TRUTH_Y])
+        return self._s.item(kernels.TRUTH_Y)
 
     @y.setter
     def y(self, value: float) -> None:
@@ -166,7 +166,7 @@ class VehicleTruth:
     @property
     def yaw(self) -> float:
         """True yaw, rad (unwrapped)."""
-        return float(self._s[kernels.TRUTH_YAW])
+        return self._s.item(kernels.TRUTH_YAW)
 
     @yaw.setter
     def yaw(self, value: float) -> None:
@@ -175,13 +175,13 @@ class VehicleTruth:
     @property
     def xy_yaw(self) -> tuple[float, float, float]:
         """(x, y, yaw) in one read."""
-        x, y, yaw = self._s[: kernels.TRUTH_YAW + 1].tolist()
-        return x, y, yaw
+        state = self._s.tolist()
+        return state[kernels.TRUTH_X], state[kernels.TRUTH_Y], state[kernels.TRUTH_YAW]
 
     @property
     def distance_m(self) -> float:
         """Distance driven (|Δs| summed), m."""
-        return float(self._s[kernels.TRUTH_DISTANCE])
+        return self._s.item(kernels.TRUTH_DISTANCE)
 
     @property
     def last_slip_draws(self) -> tuple[float, float]:
