@@ -633,7 +633,9 @@ class PathFollower:
             k = len(self._prof_c2) - 1
         v2 = self._prof_v2[k + 1] + 2.0 * self._a_plan * (b[k + 1] - s)
         c2 = self._prof_c2[k]
-        return math.sqrt(c2 if c2 < v2 else max(v2, 0.0))
+        if c2 < v2:
+            return math.sqrt(c2)
+        return math.sqrt(0.0 if v2 < 0.0 else v2)
 
     def command(self, x: float, y: float, yaw: float, dt_s: float | None = None) -> GuidanceCommand:
         """The command for the (estimated) pose x, y (m), yaw (rad); advances the progress."""
@@ -791,9 +793,19 @@ class PathFollower:
             window = cfg.acquire_window_m
         else:
             window = cfg.search_margin_m + 3.0 * abs(v_prev) * dt
-        lo = max(self._s_clear, self._s - window)
-        hi = min(self._s_stop, self._s + window)
-        s_u, e, psi_r, kappa = self._reference(x, y, lo, hi)
+        # max() and min() written out (the same picks, ties to the first): this runs at every
+        # call.
+        s_last = self._s
+        lo = s_last - window
+        if not lo > self._s_clear:
+            lo = self._s_clear
+        hi = s_last + window
+        if not hi < self._s_stop:
+            hi = self._s_stop
+        closed, length, segments, stations, snap = self._search_arrays
+        s_u, e, psi_r, kappa = kernels.guide_reference(
+            float(x), float(y), lo, hi, closed, length, segments, stations, snap, self._zones
+        )
         mode = self._mode
         if mode == "halt":
             mode = "drive"
@@ -866,7 +878,9 @@ class PathFollower:
         """The speed asked for before the rate limit, m/s: the driving speed, the pivot hold
         once slowed to creep speed for a turn on the spot, or a stop."""
         if mode == "drive":
-            return min(self._driving_speed(s_u, dpsi, v_prev, dt), self._speed_cap)
+            v = self._driving_speed(s_u, dpsi, v_prev, dt)
+            cap = self._speed_cap
+            return cap if cap < v else v
         if mode in ("pivot", "sweep") and v_prev <= self.config.creep_speed_m_s:
             return self._pivot_hold_speed(x, y, yaw)
         return 0.0
@@ -883,11 +897,12 @@ class PathFollower:
         stop = self._s_stop if self._s_stop < self._sweep_s else self._sweep_s
         d = stop - s_u - v_prev * cfg.wheel_lag_s
         if d < math.inf:
-            v_brake = math.sqrt(2.0 * self._a_plan * max(d, 0.0))
+            d_left = 0.0 if d < 0.0 else d
+            v_brake = math.sqrt(2.0 * self._a_plan * d_left)
             if v_brake < cfg.creep_speed_m_s:
                 v_brake = cfg.creep_speed_m_s
             if v_brake * dt > d:
-                v_brake = max(d, 0.0) / dt
+                v_brake = d_left / dt
             if v_brake < v_t:
                 v_t = v_brake
         c = math.cos(dpsi)

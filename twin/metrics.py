@@ -132,8 +132,13 @@ class MetricsAccumulator:
         self._sum_h2 += heading_error * heading_error
         self._sum_i2 += inertial_heading_error * inertial_heading_error
         self.samples += 1
-        self.max_cross_track = max(self.max_cross_track, abs(cross_track))
-        self.max_heading_error = max(self.max_heading_error, abs(heading_error))
+        # max() written out (the same pick: the new value only when strictly larger).
+        cross_track = abs(cross_track)
+        if cross_track > self.max_cross_track:
+            self.max_cross_track = cross_track
+        heading_error = abs(heading_error)
+        if heading_error > self.max_heading_error:
+            self.max_heading_error = heading_error
 
     def snapshot(self, distance_m: float) -> Metrics:
         """The figures so far."""

@@ -655,14 +655,12 @@ class NailNavigation:
         # Most samples have no nail in reach; the check in plain floats spares the array work
         # of a reading.
         reach2 = self._bar_reach2
-        nail_map = self._nail_map
         near: list[tuple[float, float]] = []
         nearest_d2 = math.inf
         nearest_lateral = math.nan
         under = -1
         under_d2 = reach2
-        for index in nail_map.near_true(bar_x, bar_y):
-            nx, ny = nail_map.true_position(index)
+        for index, nx, ny in self._nail_map.true_near(bar_x, bar_y):
             dx = nx - bar_x
             dy = ny - bar_y
             d2 = dx * dx + dy * dy
@@ -890,11 +888,9 @@ class NailNavigation:
         leave = self._active_window
         nail_map = self._nail_map
         watched = self._watched
-        for nail_id in nail_map.near_surveyed(bar_x, bar_y):
-            if nail_id not in watched:
-                nx, ny = nail_map.surveyed_position(nail_id)
-                if math.hypot(nx - bar_x, ny - bar_y) < reach:
-                    watched[nail_id] = False
+        for nail_id, nx, ny in nail_map.surveyed_near(bar_x, bar_y):
+            if nail_id not in watched and math.hypot(nx - bar_x, ny - bar_y) < reach:
+                watched[nail_id] = False
         if not watched or self._detector.in_pass:
             return
         for nail_id in list(watched):

@@ -221,6 +221,8 @@ class NailMap:
         self._surveyed_grid = _grid(surveyed)
         self._surveyed_list = surveyed.tolist()
         self._true_list = self.true.tolist()
+        self._true_points = _with_positions(self._grid, self._true_list)
+        self._surveyed_points = _with_positions(self._surveyed_grid, self._surveyed_list)
         count = len(self._surveyed_list)
         #: Each nail's moment over the configured one, 1 + ε.
         self.moment_scale = np.ones(count)
@@ -246,6 +248,16 @@ class NailMap:
     def near_surveyed(self, x: float, y: float) -> tuple[int, ...]:
         """Indices of the nails whose surveyed position lies in the grid cells around (x, y)."""
         return _near(self._surveyed_grid, x, y)
+
+    def true_near(self, x: float, y: float) -> tuple[tuple[int, float, float], ...]:
+        """:meth:`near_true`'s nails with their true positions, as (index, x, y)."""
+        return self._true_points.get((math.floor(x / GRID_CELL_M), math.floor(y / GRID_CELL_M)), ())
+
+    def surveyed_near(self, x: float, y: float) -> tuple[tuple[int, float, float], ...]:
+        """:meth:`near_surveyed`'s nails with their surveyed positions, as (index, x, y)."""
+        return self._surveyed_points.get(
+            (math.floor(x / GRID_CELL_M), math.floor(y / GRID_CELL_M)), ()
+        )
 
     def true_position(self, index: int) -> tuple[float, float]:
         x, y = self._true_list[index]
@@ -314,3 +326,13 @@ def _grid(points: np.ndarray, present: list[bool] | None = None) -> Grid:
 
 def _near(grid: Grid, x: float, y: float) -> tuple[int, ...]:
     return grid.get((math.floor(x / GRID_CELL_M), math.floor(y / GRID_CELL_M)), ())
+
+
+def _with_positions(
+    grid: Grid, positions: list[list[float]]
+) -> dict[tuple[int, int], tuple[tuple[int, float, float], ...]]:
+    """The grid with each point's position beside its index: (index, x, y)."""
+    return {
+        cell: tuple((index, positions[index][0], positions[index][1]) for index in indices)
+        for cell, indices in grid.items()
+    }

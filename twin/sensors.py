@@ -267,7 +267,12 @@ class Gyro:
             line.insert(0, true_rate_rad_s)
             f = self._delay_fraction
             true_rate_rad_s = (1.0 - f) * line[-2] + f * line[-1]
-        bias = self.turn_on_bias + self.bias_gm + self.injected_bias(now_s)
+        # self.bias(now_s), written out: this runs at every navigation step.
+        bias = (
+            self.turn_on_bias
+            + self.bias_gm
+            + (self._drift_bias + self._drift_ramp * (now_s - self._drift_start_s))
+        )
         white = self._white_sigma * self._white_rng.next()
         self.last_white_rad_s = white
         rate = (1.0 + self.scale_factor_error) * true_rate_rad_s + bias + white
