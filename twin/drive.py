@@ -227,7 +227,11 @@ class DriveTrain:
         while steps > 0:
             left, left_index = slip_left.take_block()
             right, right_index = slip_right.take_block()
-            count = min(steps, left.size - left_index, right.size - right_index)
+            count = steps
+            if left.size - left_index < count:
+                count = left.size - left_index
+            if right.size - right_index < count:
+                count = right.size - right_index
             kernels.drive_steps(
                 count, state, params, counts, tables, left, left_index, right, right_index
             )

@@ -421,7 +421,9 @@ class SensorBar:
     def over_nail(self, moment_scale: float, height_offset_m: float) -> None:
         """The nail in reach from now on: its moment over the configured one and how much
         farther than nominal the sensors pass over it, m (see the module's docstring)."""
-        depth = max(self._depth + height_offset_m, MIN_DIPOLE_DEPTH_M)
+        depth = self._depth + height_offset_m
+        if depth < MIN_DIPOLE_DEPTH_M:
+            depth = MIN_DIPOLE_DEPTH_M
         self._field_k = MU0_OVER_4PI * (self.config.moment_am2 * moment_scale) * GAUSS_PER_TESLA
         self._h2 = depth * depth
 

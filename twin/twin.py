@@ -218,16 +218,21 @@ class Twin:
         k = self._k
         end = k + steps
         nav_every = self._nav_every
-        drive = self._drive
+        guide_every = self._guide_every
+        run_drive = self._drive.run
+        navigate = self._navigate
+        guide = self._guide
         while k < end:
-            count = min(nav_every - k % nav_every, end - k)
-            drive.run(count)
+            count = nav_every - k % nav_every
+            if end - k < count:
+                count = end - k
+            run_drive(count)
             k += count
             self._k = k
             if k % nav_every == 0:
-                self._navigate()
-                if k % self._guide_every == 0:
-                    self._guide()
+                navigate()
+                if k % guide_every == 0:
+                    guide()
 
     def _navigate(self) -> None:
         """Gyro and odometry (2), heading filter and estimate (3), covariance and nail
