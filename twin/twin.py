@@ -266,7 +266,7 @@ class Twin:
         """The line watch and its response (5), the path follower on the estimate and a
         metrics sample against the truth (6)."""
         estimate = self._estimate
-        self._nails.watch(self.time_s, estimate, self._mode.nail_correction)
+        self._nails.watch(self._k * self._dt, estimate, self._mode.nail_correction)
         self._respond_to_line()
         follower = self._follower
         left, right = follower.steer(estimate.x, estimate.y, estimate.yaw, self._guide_dt)

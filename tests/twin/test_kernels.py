@@ -132,3 +132,36 @@ def test_the_compiled_search_takes_the_nearest_station_in_its_window() -> None:
         nx, ny = path.point_at(s)
         assert math.isclose(math.hypot(nx - x, ny - y), math.sqrt(d2), abs_tol=1e-9)
         assert 0 <= segment < path.n_segments and along >= 0.0
+
+
+def test_a_block_drawn_for_a_compiled_loop_is_read_on_by_next() -> None:
+    """A block first drawn by take_block (and never listed) gives next() the samples after
+    those skipped, and the block after it follows on."""
+    expected = NormalStream(np.random.default_rng(4), block_size=32)
+    samples = [expected.next() for _ in range(100)]
+    stream = NormalStream(np.random.default_rng(4), block_size=32)
+    block, index = stream.take_block()
+    assert block[index : index + 10].tolist() == samples[:10]
+    stream.skip(10)
+    assert [stream.next() for _ in range(90)] == samples[10:]
+
+
+def test_the_compiled_nearest_point_is_the_search_s_point() -> None:
+    """The nearest point's fields (wrapped station, point, signed offset, segment), with a
+    window and without, are those of the point at the searched station, on both presets."""
+    rng = np.random.default_rng(8)
+    for preset in ("trapezoid", "curve"):
+        path = Path(PathConfig(preset=preset))
+        for _ in range(200):
+            x, y = path.point_at(rng.uniform(0.0, path.length))
+            x += rng.normal(0.0, 0.3)
+            y += rng.normal(0.0, 0.3)
+            hint = rng.uniform(-path.length, 2.0 * path.length)
+            for hint_s, window in ((None, None), (hint, 0.4)):
+                s, nx, ny, cross, _heading, segment = path.nearest_fields(x, y, hint_s, window)
+                px, py = path.point_at(s)
+                assert math.isclose(px, nx, abs_tol=1e-12) and math.isclose(py, ny, abs_tol=1e-12)
+                assert math.isclose(abs(cross), math.hypot(x - nx, y - ny), abs_tol=1e-12)
+                dx, dy = path.segment_vectors[segment].tolist()
+                assert (cross > 0.0) == (dx * (y - ny) - dy * (x - nx) > 0.0) or cross == 0.0
+                assert 0.0 <= s <= path.length

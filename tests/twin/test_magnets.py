@@ -558,3 +558,26 @@ def test_the_channels_zeros_keep_q_right_in_a_weak_field(d_mm: float) -> None:
     for along in (0.0, 0.010, 0.015):
         reading = bar.read_near([(along, d)], 0.0, 0.0)
         assert abs(cal.ratio_offset(reading).delta_d_m - d) < 0.0006
+
+
+def test_the_output_chain_clips_each_channel_at_the_field_range_and_the_adc_rails() -> None:
+    """Fields inside, at and beyond ±clip, and an output chain pushed past both ADC rails, read
+    as clip(f) and clip(round((mid + gain·f)/lsb), 0, 2ⁿ − 1)·lsb, each channel flagged clipped
+    when either bound was reached."""
+    for config in (DEFAULT, DEFAULT.model_copy(update={"output_mid_v": 0.01})):
+        bar = SensorBar(config, np.random.default_rng(0))
+        clip = config.clip_gauss
+        top = float(2**config.adc_bits - 1)
+        lsb = config.adc_lsb_v
+        for f1, f2 in ((0.3, -0.2), (clip, -clip), (2.0 * clip, -3.0 * clip), (-0.9, 1e9)):
+            reading = bar._output(f1, f2)
+            for field, u, clipped, got in (
+                (f1, reading.u1_v, reading.clipped_left, reading.field_left_gauss),
+                (f2, reading.u2_v, reading.clipped_right, reading.field_right_gauss),
+            ):
+                held = min(max(field, -clip), clip)
+                code = round((config.output_mid_v + config.output_v_per_gauss * held) / lsb)
+                assert got == held
+                assert u == min(max(code, 0), top) * lsb
+                assert clipped == (abs(field) > clip or code <= 0 or code >= top)
+            assert reading.sum_gauss == reading.field_left_gauss + reading.field_right_gauss
