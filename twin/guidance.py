@@ -615,8 +615,6 @@ class PathFollower:
     ) -> tuple[float, float, float, float]:
         """Station, signed offset, reference heading and curvature for the pose, in [lo, hi]
         (:func:`twin.kernels.guide_reference`)."""
-        # Offset from the segment's line: beyond a stop or behind the last corner the vehicle is
-        # measured across the leg it is on, not by its distance to the vertex.
         closed, length, segments, stations, snap = self._search_arrays
         return kernels.guide_reference(
             float(x), float(y), lo, hi, closed, length, segments, stations, snap, self._zones
@@ -802,10 +800,7 @@ class PathFollower:
         hi = s_last + window
         if not hi < self._s_stop:
             hi = self._s_stop
-        closed, length, segments, stations, snap = self._search_arrays
-        s_u, e, psi_r, kappa = kernels.guide_reference(
-            float(x), float(y), lo, hi, closed, length, segments, stations, snap, self._zones
-        )
+        s_u, e, psi_r, kappa = self._reference(x, y, lo, hi)
         mode = self._mode
         if mode == "halt":
             mode = "drive"

@@ -1,12 +1,14 @@
 """The arithmetic of the twin's hot loops, compiled: the base step (the wheels' speed loops,
 motors, gearboxes and encoders, and the true motion of the vehicle they drive), the nearest
-point of a path, and the fix filter's covariance step.
+point of a path (and, on it, the path follower's reference and the metrics' reference point),
+and the fix filter's covariance step.
 
 These functions are the only implementation of what they compute; the classes that model each
 part (:class:`~twin.motor.DcMotor`, :class:`~twin.motor.Backlash`,
 :class:`~twin.sensors.Encoder`, :class:`~twin.control.IncrementalPid`,
 :class:`~twin.control.FuzzyPid`, :class:`~twin.control.FuzzyTuner`,
 :class:`~twin.drive.WheelDrive`, :class:`~twin.vehicle.VehicleTruth`, :class:`~twin.paths.Path`,
+:class:`~twin.guidance.PathFollower`, :class:`~twin.metrics.PathReference`,
 :class:`~twin.fix_filter.FixFilter`) keep their state and their constants in small arrays, laid
 out as below, and call them; a function takes each array with the offset of its part's block in
 it (0 for a part's own array, the block's place in a wheel's). The equations are written out,
@@ -840,6 +842,8 @@ def guide_reference(
     segment, and the reference heading and curvature (turning linearly with s over a rounded
     vertex)."""
     s_u, _d2, j, along = path_search(x, y, lo, hi, closed, length, segments, stations, snap)
+    # Offset from the segment's line: beyond a stop or behind the last corner the vehicle is
+    # measured across the leg it is on, not by its distance to the vertex.
     e = zones[ZONE_UX, j] * (y - segments[SEGMENT_AY, j]) - zones[ZONE_UY, j] * (
         x - segments[SEGMENT_AX, j]
     )

@@ -17,7 +17,7 @@ d_i = p_{i+1} − a_i and length l_i = |d_i|:
 Nearest-point search is global (all segments, vectorised) without a hint, or local over the
 stations s ∈ [hint − w, hint + w] (wrapping on a closed path) with one: the local search is what
 keeps the progress along a closed path from jumping across to another leg where two legs come
-close. Small windows run in plain Python floats (a few µs per call at 50 Hz).
+close. The searches run compiled (:mod:`twin.kernels`), one call per query.
 
 The two presets (PAPER.md gives no dimensions; PARAMETERS.md "Paths"):
 
