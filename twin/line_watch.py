@@ -19,9 +19,10 @@ conventional drive, degrees: a metre on, beyond the capture range) and says only
 *may* go by unseen; whether it does is what the window waits to see, for that one nail: a map
 nail passed without a fix after the window's first fix ends it as ``lost`` at once (the vehicle
 is then off by at most the heading's error over one nail spacing). Where that error may well
-carry the second nail beyond the bar's reach, the window's response is ``standstill`` for a
-moment: the vehicle stops while the gyro's drift is read at rest, which fixes most of the
-heading's error after a conventional drive (``window_standstill_s``).
+carry the next nail beyond the bar's reach (on the switch, or after the first fix), the
+window's response is ``standstill`` for a moment: the vehicle stops while the gyro's drift is
+read at rest, which fixes most of the heading's error after a conventional drive
+(``window_standstill_s``).
 
 On entering ``lost`` the response is the configured one (``stop``, ``sweep`` or ``none`` for
 ``continue``); a fix that locks the line again ends it. Each change is recorded as a

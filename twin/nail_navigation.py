@@ -359,15 +359,15 @@ class NailNavigationConfig(FrozenModel):
         ge=0.0,
         le=60.0,
         description=(
-            "After a fresh fix window's first fix (the correction switched on mid-run, a search "
-            "after a loss), when the heading is still so uncertain that the estimate's σ across "
-            "the path one nail spacing ahead passes degraded_sigma_fraction of the bar's range, "
-            "the vehicle stops this long, s, and weighs the gyro's output at rest, which is its "
-            "drift alone, against the encoders': one nail fixes the position, not the heading, "
-            "and after a conventional drive most of the heading's error is the drift over the "
-            "time driven, which the covariance carries. With the noise of "
-            "heading_noise_rad_per_sqrt_s, 2 s read the drift to about 0.02 °/s. 0: drive on. "
-            "Only with the heading fix on."
+            "When a fresh fix window opens on a switch (the correction switched on mid-run), or "
+            "has its first fix (that or a search after a loss), with the heading so uncertain "
+            "that the estimate's σ across the path one nail spacing ahead passes "
+            "degraded_sigma_fraction of the bar's range, the vehicle stops, once per window, "
+            "and weighs the gyro's output over this long at rest, s, which is its drift alone, "
+            "against the encoders': a nail fixes the position, not the heading, and after a "
+            "conventional drive most of the heading's error is the drift over the time driven, "
+            "which the covariance carries. With the noise of heading_noise_rad_per_sqrt_s, 2 s "
+            "read the drift to about 0.02 °/s. 0: drive on. Only with the heading fix on."
         ),
     )
 
@@ -439,6 +439,8 @@ class NailNavigation:
         self._turn_rate = navigation.turn_rate_threshold_rad_s
         self._standstill_s = navigation.window_standstill_s if nails.heading_fix else 0.0
         self._end_standstill()
+        # One standstill per window: once the drift is read, a second reads nothing new.
+        self._window_stood = False
         self._drift_change_sigma = navigation.drift_change_sigma_dps * DEG
         self._suspect = False
         self._learn_turns = navigation.learn_from_turns and nails.heading_fix
@@ -524,9 +526,13 @@ class NailNavigation:
         self._watched.clear()
         self._end_turn()
         self._end_standstill()
+        self._window_stood = False
         self._turn_cut = True
         self._suspect = False
         self.line.open_window(t, estimate.pose(), reason)
+        # Switched on (not a search, whose widened covariance says nothing of the heading).
+        if widen_to_m == 0.0 and self._next_nail_uncertain(estimate):
+            self._begin_standstill()
 
     # ------------------------------------------------------------------------- stepping
 
@@ -601,13 +607,24 @@ class NailNavigation:
 
     @property
     def standstill_wanted(self) -> bool:
-        """A fresh window's first fix left the heading uncertain: the vehicle is to stop, so
-        that the gyro's drift is read at rest (``window_standstill_s``)."""
+        """A fresh window (switched on, or its first fix) left the heading uncertain: the
+        vehicle is to stop, so that the gyro's drift is read at rest (``window_standstill_s``)."""
         return self._standstill_wanted
+
+    def _next_nail_uncertain(self, estimate: NavigationEstimate) -> bool:
+        """The estimate's σ across the path one nail spacing ahead of the bar, where the next
+        nail will be read as far as the estimate knows its heading now, is beyond the degraded
+        bound: a standstill is wanted (with ``window_standstill_s`` set, once per window)."""
+        if self._standstill_s <= 0.0 or self._window_stood:
+            return False
+        lever = self._bar_offset + self._config.spacing_m
+        ahead = math.sqrt(max(self.fixes.across_variance(estimate.yaw, lever), 0.0))
+        return ahead > self.line.degraded_by_sigma_m
 
     def _begin_standstill(self) -> None:
         self._end_standstill()
         self._standstill_wanted = True
+        self._window_stood = True
         self.line.response = STANDSTILL
 
     def _end_standstill(self) -> None:
@@ -971,12 +988,10 @@ class NailNavigation:
             heading_correction=heading_correction,
         )
         line.fixed(t, estimate.pose())
-        if line.window_open and self._standstill_s > 0.0:
-            # Where the next nail will be read, as far as the estimate knows its heading now.
-            lever = a + self._config.spacing_m
-            ahead = math.sqrt(max(fixes.across_variance(estimate.yaw, lever), 0.0))
-            if ahead > line.degraded_by_sigma_m:
-                self._begin_standstill()
+        if self._standstill_wanted:
+            line.response = STANDSTILL  # a nail read while braking for it does not end it
+        elif line.window_open and self._next_nail_uncertain(estimate):
+            self._begin_standstill()
 
     # ----------------------------------------------------------------------- the misses
 

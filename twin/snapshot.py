@@ -110,8 +110,8 @@ class LineStatus:
     ``cross_sigma_m``: the estimate's 1σ across its heading at the sensor bar; ``since_t_s``:
     when the state was entered; ``response``: what the vehicle does about a lost line
     (``none``, ``stop``: stopped with the alarm raised, ``sweep``: looking for the line at
-    the next nails) or an uncertain one (``standstill``: stopped for a moment after a fix
-    window's first nail, the gyro's drift read at rest); ``window_open``: a fresh fix window waits for its first two fixes (the
+    the next nails) or an uncertain one (``standstill``: stopped for a moment in a fresh fix
+    window, the gyro's drift read at rest); ``window_open``: a fresh fix window waits for its first two fixes (the
     position, then the heading from the chord).
     """
 

@@ -167,7 +167,7 @@ def test_the_switch_summary_counts_runs_met_and_settled_within_a_lap() -> None:
 
 
 def test_switched_on_beyond_reach_the_line_is_lost_with_the_alarm() -> None:
-    run = switch_on(TwinConfig(mode=ModeConfig.improved()), 2, 10.0)  # 13.7 cm off
+    run = switch_on(TwinConfig(mode=ModeConfig.improved()), 9, 15.0)  # 12.5 cm off
     assert not run.in_reach
     assert run.line_lost and run.stopped_by_alarm and not run.silent_loss
 

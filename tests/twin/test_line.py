@@ -187,7 +187,8 @@ def test_switched_on_mid_run_the_line_is_acquired(seed: int, switch_s: float) ->
     watch = Watch(twin)
     while not any(e.decision == "applied" for e in watch.nail_events):
         watch.until(t_s=watch.snap.t_s + 0.2)
-        assert watch.snap.t_s < switch_s + 5.0, "no fix within 5 s of switching on"
+        # Within 5 s of driving on, after a standstill of a few seconds where one is wanted.
+        assert watch.snap.t_s < switch_s + 10.0, "no fix within 10 s of switching on"
     assert watch.line_events[0].previous == "off"
     assert watch.line_events[0].reason == "nail correction switched on"
     first_fix = next(e for e in watch.nail_events if e.decision == "applied")
@@ -198,13 +199,14 @@ def test_switched_on_mid_run_the_line_is_acquired(seed: int, switch_s: float) ->
     assert watch.snap.line.state == "locked"
 
 
-def test_a_heading_left_degrees_off_is_fixed_by_a_standstill_after_the_first_nail() -> None:
+def test_a_heading_left_degrees_off_is_fixed_by_a_standstill() -> None:
     """Seed 20, conventional for 10 s: 5.2 cm off the path and the heading 4.3° off, in the
-    first corner. The first nail fixes the position, not the heading (its σ stays about 5°):
-    the vehicle stops, the gyro's drift is read at rest, and through the covariance the heading
-    comes within 2° of the truth; the chord to the next nail locks the line. Driven on without
-    the standstill, it reaches that nail some 10 cm off, beyond the bar's capture range: the
-    nail goes by unread and the window ends as lost, the vehicle stopped with the alarm."""
+    first corner, with σ about 5°. Switched on, the vehicle stops, the gyro's drift is read at
+    rest, and through the covariance the heading comes within 2° of the truth; the first nail
+    fixes the position, the chord to the next locks the line. Driven on without the standstill,
+    the first nail fixes the position only, and the vehicle reaches the next nail some 10 cm
+    off, beyond the bar's capture range: the nail goes by unread and the window ends as lost,
+    the vehicle stopped with the alarm."""
     ends: dict[float, tuple[Watch, list[str], float, float]] = {}
     for standstill_s in (2.0, 0.0):
         config = navigation(
@@ -224,7 +226,7 @@ def test_a_heading_left_degrees_off_is_fixed_by_a_standstill_after_the_first_nai
             watch.nail_events += snap.nail_events
             watch.line_events += snap.line_events
             if snap.line.response != responses[-1]:
-                if responses[-1] == "standstill":
+                if responses[-1] == "standstill" and math.isnan(heading_after):
                     error = math.remainder(snap.estimate.yaw_rad - snap.true_pose.yaw_rad, math.tau)
                     heading_after = abs(error)
                 responses.append(snap.line.response)
@@ -232,15 +234,15 @@ def test_a_heading_left_degrees_off_is_fixed_by_a_standstill_after_the_first_nai
                 at_rest_s += 0.01
         ends[standstill_s] = (watch, responses, heading_after, at_rest_s)
     still, responses, heading_after, at_rest_s = ends[2.0]
-    assert responses == ["none", "standstill", "none"]
+    assert responses[:2] == ["standstill", "none"] and "stop" not in responses
     assert at_rest_s >= 2.0  # braked, then held still while the drift was read
     assert heading_after < math.radians(2.0)
-    fixes = [e for e in still.nail_events if e.decision == "applied"]
-    assert len(fixes) >= 3 and fixes[0].heading_sigma_rad > math.radians(3.0)
     assert still.snap.line.state == "locked" and "lost" not in still.states
     assert abs(still.snap.cross_track_m) < 0.02
     driven, responses, _, _ = ends[0.0]
     assert responses == ["none", "stop"] and driven.snap.line.state == "lost"
+    first = next(e for e in driven.nail_events if e.decision == "applied")
+    assert first.heading_sigma_rad > math.radians(3.0)  # the first nail: the position only
     assert any(e.kind == "missed" for e in driven.nail_events)
 
 
