@@ -600,10 +600,7 @@ class NailNavigation:
             + nav.odometry_turn_noise_rad**2
             + (nav.odometry_yaw_sigma_rad_per_m * travel) ** 2
         )
-        h = np.array([0.0, 0.0, 0.0, duration, turned])
-        result = fixes.update(h, innovation, variance, nav.gate_sigmas, self._gains_full)
-        if result.applied:
-            self._apply(result, estimate)
+        self._weigh_gyro_angle(estimate, duration, turned, innovation, variance)
 
     @property
     def standstill_wanted(self) -> bool:
@@ -671,8 +668,22 @@ class NailNavigation:
         ) ** 2
         self._end_standstill()
         self.line.response = "none"
-        h = np.array([0.0, 0.0, 0.0, duration, turned])
-        result = self.fixes.update(h, innovation, variance, nav.gate_sigmas, self._gains_full)
+        self._weigh_gyro_angle(estimate, duration, turned, innovation, variance)
+
+    def _weigh_gyro_angle(
+        self,
+        estimate: NavigationEstimate,
+        duration_s: float,
+        gyro_turn_rad: float,
+        innovation_rad: float,
+        variance_rad2: float,
+    ) -> None:
+        """Weigh the gyro's angle over ``duration_s`` against the encoders' (a turn, or a
+        standstill): z = s·Δψ_g + β·T + ε, H = [0, 0, 0, T, Δψ_g]."""
+        h = np.array([0.0, 0.0, 0.0, duration_s, gyro_turn_rad])
+        result = self.fixes.update(
+            h, innovation_rad, variance_rad2, self._nav.gate_sigmas, self._gains_full
+        )
         if result.applied:
             self._apply(result, estimate)
 
