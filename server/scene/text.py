@@ -36,11 +36,13 @@ from server.scene.palette import (
 from server.schemas import NailFrame, TelemetryFrame
 
 DASH = "—"
-#: What the vehicle does about a lost line (``LineStatus.response``), as a driver reads it.
+#: What the vehicle does about a lost or uncertain line (``LineStatus.response``), as a driver
+#: reads it.
 RESPONSE_TEXT: Final = {
     "stop": "stopped, alarm raised",
     "sweep": "sweeping for the line",
     "none": "driving on without it",
+    "standstill": "stopped to read the gyro's drift at rest",
 }
 AlarmLevel = Literal["alarm", "warn"]
 
@@ -100,6 +102,8 @@ def line_markdown(frame: TelemetryFrame) -> str:
         response = RESPONSE_TEXT.get(line.response, line.response)
         parts.append(f"⚠ line **LOST** — {response}")
         parts.append(f"since t = {line.since_t_s:.1f} s")
+    elif line.state == "degraded" and line.response == "standstill":
+        parts.append(f"⚠ line **degraded** — {RESPONSE_TEXT['standstill']}")
     elif line.state == "degraded":
         parts.append("⚠ line **degraded**")
     elif line.state == "off":

@@ -136,6 +136,40 @@ def test_a_lost_line_cannot_be_missed(line_gap: Service, page: Any) -> None:
     assert page.console_errors == []
 
 
+STANDSTILL_TEXT = "stopped to read the gyro's drift at rest"
+GUIDE_LINE_ROW = (
+    "[...document.querySelectorAll('#readout tbody tr')]"
+    ".find((r) => r.textContent.startsWith('guide line'))"
+)
+LATEST_T = "live.t1"  # the latest frame's simulated time
+
+
+def test_switched_on_after_a_conventional_drive_it_stands_still_first(
+    service: Service, page: Any
+) -> None:
+    """The correction off for 10 simulated seconds, then on: the estimate's heading has grown
+    too uncertain for the next nail, so the vehicle stops while the gyro's drift is read at
+    rest (the readout says so), then drives on."""
+    open_dashboard(service, page)
+    assert service.http.put("/api/sim/speed", json={"speed": 2.0}).status_code == 200
+    page.wait_for_function(f"{LATEST_T} > 1")
+    assert service.http.put("/api/mode", json={"mode": "conventional"}).status_code == 200
+    switched_off_at = service.get("/api/state")["t_s"]
+    page.wait_for_function(f"{LATEST_T} > {switched_off_at + 10.0}", timeout=30000)
+    assert service.http.put("/api/mode", json={"mode": "improved"}).status_code == 200
+    page.wait_for_function(
+        f"{GUIDE_LINE_ROW}.textContent.includes({STANDSTILL_TEXT!r})", timeout=30000
+    )
+    readout = page.locator("#readout tbody tr", has_text="guide line").locator("td").first
+    assert readout.inner_text().startswith(f"degraded · {STANDSTILL_TEXT}")
+    # It drives on once the drift is read.
+    page.wait_for_function(
+        f"!{GUIDE_LINE_ROW}.textContent.includes({STANDSTILL_TEXT!r})", timeout=30000
+    )
+    assert service.get("/api/state")["navigation"]["line"]["response"] != "standstill"
+    assert page.console_errors == []
+
+
 def test_a_fault_of_the_loop_fills_the_banner(service: Service, page: Any) -> None:
     page.add_init_script(FRAME_HOOK)
     open_dashboard(service, page)

@@ -974,6 +974,10 @@ def test_the_line_state_and_its_alarms_are_written_out() -> None:
     degraded = with_navigation(plain, "degraded", missed=1)
     assert line_markdown(degraded).startswith("⚠ line **degraded** · 1 nail missed in a row")
     assert alarm_level(degraded) == "warn"
+    standing = with_navigation(plain, "degraded", response="standstill")
+    assert line_markdown(standing).startswith(
+        "⚠ line **degraded** — stopped to read the gyro's drift at rest"
+    )
     stalled = with_navigation(plain, "locked", stalled=True)
     assert "⚠ **STALLED**: no progress along the path" in line_markdown(stalled)
     assert alarm_level(stalled) == "alarm"
