@@ -26,6 +26,7 @@ from twin import kernels
 from twin.control import FuzzyPid, IncrementalPid, SpeedControllerConfig
 from twin.kernels import FloatArray
 from twin.motor import Backlash, DcMotor, MotorConfig
+from twin.noise import take_blocks
 from twin.sensors import Encoder, EncoderConfig
 from twin.snapshot import WheelState
 from twin.vehicle import VehicleTruth
@@ -225,16 +226,8 @@ class DriveTrain:
         counts = self._counts
         tables = self._tables
         while steps > 0:
-            left, left_index = slip_left.take_block()
-            right, right_index = slip_right.take_block()
-            count = steps
-            if left.size - left_index < count:
-                count = left.size - left_index
-            if right.size - right_index < count:
-                count = right.size - right_index
+            left, left_index, right, right_index, count = take_blocks(slip_left, slip_right, steps)
             kernels.drive_steps(
                 count, state, params, counts, tables, left, left_index, right, right_index
             )
-            slip_left.skip(count)
-            slip_right.skip(count)
             steps -= count

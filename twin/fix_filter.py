@@ -139,22 +139,25 @@ class FixFilter:
         """One navigation step of the estimate (accumulated until :meth:`flush`)."""
         c = math.cos(yaw_rad)
         s = math.sin(yaw_rad)
-        self._u -= distance_m * s
-        self._w += distance_m * c
+        # The step's displacement in the floor frame.
+        dx = distance_m * c
+        dy = distance_m * s
+        self._u -= dy
+        self._w += dx
         self._dt += dt_s
         self._dturn += gyro_turn_rad
         g_heading = self._g_heading
-        self._g_ex -= distance_m * s * g_heading
-        self._g_ey += distance_m * c * g_heading
+        self._g_ex -= dy * g_heading
+        self._g_ey += dx * g_heading
         self._g_heading = g_heading - dt_s
         travel = abs(distance_m)
         if travel > 0.0:
-            along = self._q_along * travel
-            across = self._q_across * travel
+            q_along = self._q_along * travel
+            q_across = self._q_across * travel
             # q_t·t·tᵀ + q_n·n·nᵀ with t = (c, s), n = (−s, c)
-            self._q_xx += along * c * c + across * s * s
-            self._q_xy += (along - across) * c * s
-            self._q_yy += along * s * s + across * c * c
+            self._q_xx += q_along * c * c + q_across * s * s
+            self._q_xy += (q_along - q_across) * c * s
+            self._q_yy += q_along * s * s + q_across * c * c
 
     def flush(self) -> None:
         """Apply the steps accumulated since the last flush: P = F·P·Fᵀ + Q."""

@@ -134,11 +134,17 @@ class HeadingFilter:
         kf.Q = np.diag([config.q_heading_rad2, config.q_drift_rad2])
         kf.R = np.array([[config.r_gyro_angle_rad2]])
         # S = H·P·Hᵀ + R is 1×1: its inverse is its reciprocal, as LAPACK's solve gives it
-        # (bit for bit), without a general inverse at every step.
-        kf.inv = _reciprocal
+        # (bit for bit), without a general inverse at every step (and, as a ufunc, without a
+        # Python call).
+        kf.inv = np.reciprocal
         self.kf = kf
         self._H = kf.H
         self._u = np.zeros((2, 1))
+        # The input U as a flat view, and the filter's two steps, looked up once: they run at
+        # every navigation step.
+        self._u_flat = self._u.reshape(2)
+        self._kf_predict = kf.predict
+        self._kf_update = kf.update
         self._heading_r = np.array([[config.r_nail_heading_rad2]])
         # Before the first update the innovation is 0 and its variance R.
         kf.S = kf.R.copy()
@@ -150,14 +156,15 @@ class HeadingFilter:
         learnt at the nails (zero until then); it only acts with ``drift_state`` on, where B
         carries it into β (with the paper's B = [[T, 0], [0, 0]] it is dropped).
         """
-        self._u[0, 0] = odometry_yaw_rate_rad_s
-        self._u[1, 0] = drift_rate_rad_s
-        self.kf.predict(u=self._u)
+        u = self._u_flat
+        u[0] = odometry_yaw_rate_rad_s
+        u[1] = drift_rate_rad_s
+        self._kf_predict(u=self._u)
 
     def update_gyro(self, gyro_angle_rad: float) -> None:
         """Eqs. 7–9 with Z = the inertial unit's angle."""
         # Z is one number (dim_z = 1): given H, filterpy takes it as is, with no reshaping.
-        self.kf.update(gyro_angle_rad, H=self._H)
+        self._kf_update(gyro_angle_rad, H=self._H)
 
     @property
     def last_innovation_rad(self) -> float:
@@ -223,11 +230,6 @@ class HeadingFilter:
             p_cross_rad2=p01,
             p_drift_rad2=p11,
         )
-
-
-def _reciprocal(S: np.ndarray) -> np.ndarray:
-    """The inverse of a 1×1 matrix."""
-    return 1.0 / S
 
 
 @dataclass(frozen=True, slots=True)

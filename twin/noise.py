@@ -82,3 +82,26 @@ class NormalStream:
     def skip(self, count: int) -> None:
         """Move past ``count`` samples of the block taken (at most the rest of it)."""
         self._index += count
+
+
+def take_blocks(
+    first: NormalStream, second: NormalStream, count: int
+) -> tuple[npt.NDArray[np.float64], int, npt.NDArray[np.float64], int, int]:
+    """Up to ``count`` samples of each of two streams for a compiled loop that reads them in
+    step: each stream's block (:meth:`NormalStream.take_block`) and index there, and how many
+    samples both blocks still hold (at most ``count``), which both streams move past."""
+    if first._index >= first._size:
+        first._draw()
+    if second._index >= second._size:
+        second._draw()
+    first_index = first._index
+    second_index = second._index
+    left = first._size - first_index
+    if left < count:
+        count = left
+    left = second._size - second_index
+    if left < count:
+        count = left
+    first._index = first_index + count
+    second._index = second_index + count
+    return first._array, first_index, second._array, second_index, count
