@@ -84,24 +84,7 @@ class FixFilter:
         q_bias_rad2_per_s3: variance of the bias's random walk per second, (rad/s)²/s.
     """
 
-    __slots__ = (
-        "P",
-        "_d_along",
-        "_dt",
-        "_dturn",
-        "_g_ex",
-        "_g_ey",
-        "_g_heading",
-        "_q_across",
-        "_q_along",
-        "_q_bias",
-        "_q_heading",
-        "_q_xx",
-        "_q_xy",
-        "_q_yy",
-        "_u",
-        "_w",
-    )
+    __slots__ = ("P", "_q", "_steps")
 
     def __init__(
         self,
@@ -112,76 +95,33 @@ class FixFilter:
         q_bias_rad2_per_s3: float,
     ) -> None:
         self.P: FloatArray = np.diag(np.square(np.asarray(sigmas, dtype=float)))
-        self._q_along = q_along_m2_per_m
-        self._q_across = q_across_m2_per_m
-        self._q_heading = q_heading_rad2_per_s
-        self._q_bias = q_bias_rad2_per_s3
-        self._clear_steps()
-        self.mark_fix()
+        # The constants and the steps accumulated, as the compiled steps take them
+        # (laid out in twin.kernels).
+        self._q: FloatArray = np.zeros(kernels.FIX_PARAMS)
+        self._q[kernels.FIX_Q_ALONG] = q_along_m2_per_m
+        self._q[kernels.FIX_Q_ACROSS] = q_across_m2_per_m
+        self._q[kernels.FIX_Q_HEADING] = q_heading_rad2_per_s
+        self._q[kernels.FIX_Q_BIAS] = q_bias_rad2_per_s3
+        self._steps: FloatArray = np.zeros(kernels.FIX_STEPS)
 
     def mark_fix(self) -> None:
         """A fix was applied: a drift change is counted from here."""
-        self._g_ex = 0.0
-        self._g_ey = 0.0
-        self._g_heading = 0.0
-
-    def _clear_steps(self) -> None:
-        self._u = 0.0
-        self._w = 0.0
-        self._dt = 0.0
-        self._dturn = 0.0
-        self._d_along = 0.0
-        self._q_xx = 0.0
-        self._q_xy = 0.0
-        self._q_yy = 0.0
+        self._steps[kernels.FIX_G_EX : kernels.FIX_G_HEADING + 1] = 0.0
 
     def step(self, distance_m: float, dt_s: float, gyro_turn_rad: float, yaw_rad: float) -> None:
-        """One navigation step of the estimate (accumulated until :meth:`flush`)."""
-        c = math.cos(yaw_rad)
-        s = math.sin(yaw_rad)
-        # The step's displacement in the floor frame.
-        dx = distance_m * c
-        dy = distance_m * s
-        self._u -= dy
-        self._w += dx
-        self._dt += dt_s
-        self._dturn += gyro_turn_rad
-        g_heading = self._g_heading
-        self._g_ex -= dy * g_heading
-        self._g_ey += dx * g_heading
-        self._g_heading = g_heading - dt_s
-        travel = abs(distance_m)
-        if travel > 0.0:
-            q_along = self._q_along * travel
-            q_across = self._q_across * travel
-            # q_t·t·tᵀ + q_n·n·nᵀ with t = (c, s), n = (−s, c)
-            self._q_xx += q_along * c * c + q_across * s * s
-            self._q_xy += (q_along - q_across) * c * s
-            self._q_yy += q_along * s * s + q_across * c * c
+        """One navigation step of the estimate (accumulated until :meth:`flush`,
+        :func:`twin.kernels.fix_step`)."""
+        kernels.fix_step(self._steps, self._q, distance_m, dt_s, gyro_turn_rad, yaw_rad)
 
     def flush(self) -> None:
-        """Apply the steps accumulated since the last flush: P = F·P·Fᵀ + Q."""
-        if self._dt == 0.0 and self._u == 0.0 and self._w == 0.0:
-            return
-        kernels.covariance_step(
-            self.P,
-            self._u,
-            self._w,
-            self._dt,
-            self._dturn,
-            self._q_xx,
-            self._q_xy,
-            self._q_yy,
-            self._q_heading * self._dt,
-            self._q_bias * self._dt,
-        )
-        self._clear_steps()
+        """Apply the steps accumulated since the last flush: P = F·P·Fᵀ + Q
+        (:func:`twin.kernels.fix_flush`)."""
+        kernels.fix_flush(self.P, self._steps, self._q)
 
     def across_variance(self, yaw_rad: float, lever_m: float) -> float:
         """Variance of a point ``lever_m`` ahead of the axle, across the heading ``yaw_rad``,
         m² (the sensor bar's, with the bar's offset as the lever)."""
-        self.flush()
-        return kernels.across_variance(self.P, yaw_rad, lever_m)
+        return kernels.fix_across_variance(self.P, self._steps, self._q, yaw_rad, lever_m)
 
     @staticmethod
     def across_row(yaw_rad: float, lever_m: float) -> FloatArray:
@@ -211,7 +151,16 @@ class FixFilter:
         sigma = math.sqrt(S)
         distance = abs(innovation) / sigma
         if drift_change_sigma > 0.0 and (distance > gate_sigmas or drift_change_suspected):
-            g = np.array([self._g_ex, self._g_ey, self._g_heading, 1.0, 0.0])
+            steps = self._steps
+            g = np.array(
+                [
+                    steps[kernels.FIX_G_EX],
+                    steps[kernels.FIX_G_EY],
+                    steps[kernels.FIX_G_HEADING],
+                    1.0,
+                    0.0,
+                ]
+            )
             widened = P + drift_change_sigma**2 * np.outer(g, g)
             ph_wide = widened @ h
             S_wide = float(h @ ph_wide) + variance

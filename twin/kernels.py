@@ -954,3 +954,78 @@ def across_variance(P: FloatArray, yaw: float, lever: float) -> float:
     v1 = _fma(lever, P[2, 1], _fma(h0, P[0, 1], h1 * P[1, 1]))
     v2 = _fma(lever, P[2, 2], _fma(h0, P[0, 2], h1 * P[1, 2]))
     return _fma(v2, lever, _fma(v1, h1, v0 * h0))
+
+
+#: Fix filter (:class:`~twin.fix_filter.FixFilter`), the navigation steps accumulated since
+#: the last flush: the position's sensitivity to the heading (u, w), the time and the gyro's
+#: turn, the position block of Q; then the sensitivity g to a drift change since the last fix
+#: (e_x, e_y, φ), which a flush keeps. Its constants: q_t and q_n per metre, q_φ and q_β per
+#: second.
+FIX_U, FIX_W, FIX_DT, FIX_DTURN, FIX_Q_XX, FIX_Q_XY, FIX_Q_YY = range(7)
+FIX_G_EX, FIX_G_EY, FIX_G_HEADING = range(7, 10)
+FIX_STEPS = 10
+FIX_Q_ALONG, FIX_Q_ACROSS, FIX_Q_HEADING, FIX_Q_BIAS = range(4)
+FIX_PARAMS = 4
+
+
+@_compiled
+def fix_step(
+    a: FloatArray, q: FloatArray, distance: float, dt: float, gyro_turn: float, yaw: float
+) -> None:
+    """One navigation step of the fix filter's estimate, accumulated in ``a``
+    (:meth:`twin.fix_filter.FixFilter.step`): it travels ``distance`` along ``yaw`` in ``dt``
+    while the gyro turns ``gyro_turn``; the sensitivity g carried along."""
+    c = math.cos(yaw)
+    s = math.sin(yaw)
+    # The step's displacement in the floor frame.
+    dx = distance * c
+    dy = distance * s
+    a[FIX_U] -= dy
+    a[FIX_W] += dx
+    a[FIX_DT] += dt
+    a[FIX_DTURN] += gyro_turn
+    g_heading = a[FIX_G_HEADING]
+    a[FIX_G_EX] -= dy * g_heading
+    a[FIX_G_EY] += dx * g_heading
+    a[FIX_G_HEADING] = g_heading - dt
+    travel = abs(distance)
+    if travel > 0.0:
+        along = q[FIX_Q_ALONG] * travel
+        across = q[FIX_Q_ACROSS] * travel
+        # q_t·t·tᵀ + q_n·n·nᵀ with t = (c, s), n = (−s, c)
+        a[FIX_Q_XX] += along * c * c + across * s * s
+        a[FIX_Q_XY] += (along - across) * c * s
+        a[FIX_Q_YY] += along * s * s + across * c * c
+
+
+@_compiled
+def fix_flush(P: FloatArray, a: FloatArray, q: FloatArray) -> None:
+    """Apply the steps accumulated in ``a`` to P (:func:`covariance_step`) and clear them
+    (:meth:`twin.fix_filter.FixFilter.flush`); nothing when there are none."""
+    dt = a[FIX_DT]
+    if dt == 0.0 and a[FIX_U] == 0.0 and a[FIX_W] == 0.0:
+        return
+    covariance_step(
+        P,
+        a[FIX_U],
+        a[FIX_W],
+        dt,
+        a[FIX_DTURN],
+        a[FIX_Q_XX],
+        a[FIX_Q_XY],
+        a[FIX_Q_YY],
+        q[FIX_Q_HEADING] * dt,
+        q[FIX_Q_BIAS] * dt,
+    )
+    for k in range(FIX_G_EX):
+        a[k] = 0.0
+
+
+@_compiled
+def fix_across_variance(
+    P: FloatArray, a: FloatArray, q: FloatArray, yaw: float, lever: float
+) -> float:
+    """:func:`fix_flush`, then :func:`across_variance` of the flushed P
+    (:meth:`twin.fix_filter.FixFilter.across_variance`)."""
+    fix_flush(P, a, q)
+    return across_variance(P, yaw, lever)

@@ -9,7 +9,7 @@ from twin import kernels
 from twin.config import TwinConfig
 from twin.drive import DriveTrain, WheelDrive
 from twin.fix_filter import FixFilter
-from twin.noise import NormalStream
+from twin.noise import NormalStream, take_blocks
 from twin.paths import Path, PathConfig
 from twin.vehicle import VehicleTruth
 
@@ -144,6 +144,71 @@ def test_a_block_drawn_for_a_compiled_loop_is_read_on_by_next() -> None:
     assert block[index : index + 10].tolist() == samples[:10]
     stream.skip(10)
     assert [stream.next() for _ in range(90)] == samples[10:]
+
+
+def test_two_streams_taken_together_are_their_samples() -> None:
+    """take_blocks hands out both streams' next samples, as many as both blocks still hold
+    (at most those asked for), and moves both past them."""
+    first_alone = NormalStream(np.random.default_rng(5), block_size=40)
+    second_alone = NormalStream(np.random.default_rng(6), block_size=40)
+    first_expected = [first_alone.next() for _ in range(7)]
+    second_expected = [second_alone.next() for _ in range(200)]
+    first = NormalStream(np.random.default_rng(5), block_size=40)
+    second = NormalStream(np.random.default_rng(6), block_size=40)
+    # The first stream a few samples ahead, so that its block runs out first.
+    first_got = [first.next() for _ in range(7)]
+    second_got: list[float] = []
+    while len(second_got) < 193:
+        first_block, first_index, second_block, second_index, count = take_blocks(first, second, 25)
+        assert 1 <= count <= 25
+        assert count <= first_block.size - first_index and count <= second_block.size - second_index
+        first_got += first_block[first_index : first_index + count].tolist()
+        second_got += second_block[second_index : second_index + count].tolist()
+    first_expected += [first_alone.next() for _ in range(len(first_got) - 7)]
+    assert first_got == first_expected
+    assert second_got == second_expected[: len(second_got)]
+    assert first.next() == first_alone.next()
+    assert second.next() == second_expected[len(second_got)]
+
+
+def test_the_fix_filter_s_compiled_steps_are_its_equations() -> None:
+    """The steps accumulated (fix_step) and flushed (fix_flush) are the propagation written
+    out in Python, term by term, bit for bit; the variance across the heading is that of the
+    flushed P."""
+    rng = np.random.default_rng(13)
+    q_along, q_across, q_heading, q_bias = 2e-6, 1e-6, 3e-7, 1e-9
+    fixes = FixFilter((0.001, 0.002, 0.003, 1e-4, 1e-3), q_along, q_across, q_heading, q_bias)
+    P = fixes.P.copy()
+    u = w = dt = dturn = q_xx = q_xy = q_yy = g_ex = g_ey = g_heading = 0.0
+    for k in range(40):
+        distance, step_s = rng.normal(0.005, 0.002), 0.01
+        turn, yaw = rng.normal(0.0, 0.01), rng.uniform(-7.0, 7.0)
+        fixes.step(distance, step_s, turn, yaw)
+        c, s = math.cos(yaw), math.sin(yaw)
+        u -= distance * s
+        w += distance * c
+        dt += step_s
+        dturn += turn
+        g_ex -= distance * s * g_heading
+        g_ey += distance * c * g_heading
+        g_heading -= step_s
+        along, across = q_along * abs(distance), q_across * abs(distance)
+        q_xx += along * c * c + across * s * s
+        q_xy += (along - across) * c * s
+        q_yy += along * s * s + across * c * c
+        if k % 2:
+            kernels.covariance_step(
+                P, u, w, dt, dturn, q_xx, q_xy, q_yy, q_heading * dt, q_bias * dt
+            )
+            u = w = dt = dturn = q_xx = q_xy = q_yy = 0.0
+            yaw, lever = rng.uniform(-7.0, 7.0), 0.2
+            assert fixes.across_variance(yaw, lever) == kernels.across_variance(P, yaw, lever)
+            assert np.array_equal(fixes.P, P)
+    steps = fixes._steps
+    assert (steps[kernels.FIX_G_EX], steps[kernels.FIX_G_EY]) == (g_ex, g_ey)
+    assert steps[kernels.FIX_G_HEADING] == g_heading
+    fixes.flush()
+    assert np.array_equal(fixes.P, P)
 
 
 def test_the_compiled_nearest_point_is_the_search_s_point() -> None:
