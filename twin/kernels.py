@@ -75,9 +75,16 @@ class ArrayPart:
 
 def _compiled(function: _Function) -> _Function:
     """``function`` compiled on its first call (and cached), with its signature kept for
-    type checking. (numba's own inlining of callees into compiled callers would save a few
-    per cent of :func:`drive_steps` and double the time the first run spends compiling.)"""
+    type checking."""
     return cast(_Function, njit(cache=True)(function))
+
+
+def _inlined(function: _Function) -> _Function:
+    """:func:`_compiled`, and inlined by numba into the compiled functions that call it: the
+    parts of the base step, so that :func:`drive_steps` is one loop with no calls but to the
+    fuzzy tuner's (about a fifth less time per step for a few tenths of a second more on the
+    first compile). Called from Python it is an ordinary compiled function."""
+    return cast(_Function, njit(cache=True, inline="always")(function))
 
 
 # ------------------------------------------------------------------------------- layouts
@@ -177,7 +184,7 @@ TRUTH_PARAMS = 4
 # --------------------------------------------------------------------------------- motor
 
 
-@_compiled
+@_inlined
 def motor_step(
     x: FloatArray, xo: int, c: FloatArray, co: int, voltage: float, load_torque_nm: float
 ) -> float:
@@ -222,7 +229,7 @@ def motor_step(
     return w * c[co + MOTOR_INV_N]
 
 
-@_compiled
+@_inlined
 def backlash_turn(x: FloatArray, xo: int, c: FloatArray, co: int, output_turn_rad: float) -> float:
     """The wheel's turn when the gearbox's output turns by ``output_turn_rad`` (kinematic
     backlash, :class:`~twin.motor.Backlash`): θ_w ← clamp(θ_w, θ_g − b/2, θ_g + b/2)."""
@@ -240,7 +247,7 @@ def backlash_turn(x: FloatArray, xo: int, c: FloatArray, co: int, output_turn_ra
 # ------------------------------------------------------------------------------- encoder
 
 
-@_compiled
+@_inlined
 def encoder_sample(n: IntArray, c: FloatArray, co: int, angle_rad: float) -> float:
     """Read the encoder at ``angle_rad`` (:class:`~twin.sensors.Encoder`): the count is the
     floor of the angle in counts; the windowed speed (c_k − c_{k−W})/(W·dt), rad/s."""
@@ -257,7 +264,7 @@ def encoder_sample(n: IntArray, c: FloatArray, co: int, angle_rad: float) -> flo
 # ------------------------------------------------------------------------ speed control
 
 
-@_compiled
+@_inlined
 def pid_step(x: FloatArray, xo: int, c: FloatArray, co: int, e: float) -> float:
     """One sample of the incremental PID, eq. 10 (:mod:`twin.control`), clamped at the output
     limit."""
@@ -284,7 +291,7 @@ def pid_step(x: FloatArray, xo: int, c: FloatArray, co: int, e: float) -> float:
     return u
 
 
-@_compiled
+@_inlined
 def pid_update(
     x: FloatArray, xo: int, c: FloatArray, co: int, setpoint: float, measurement: float
 ) -> float:
@@ -390,7 +397,7 @@ def _fuzzy_tie(
     return result[0], result[1], result[2]
 
 
-@_compiled
+@_inlined
 def fuzzy_pid_update(
     x: FloatArray,
     xo: int,
@@ -424,7 +431,7 @@ def fuzzy_pid_update(
 # --------------------------------------------------------------------------- wheel drive
 
 
-@_compiled
+@_inlined
 def wheel_step(s: FloatArray, p: FloatArray, n: IntArray, tables: FloatArray) -> float:
     """One base step of a drive wheel (:class:`~twin.drive.WheelDrive`): the speed loop on
     the encoder's windowed speed, the motor, the gearbox output's trapezoidal turn
@@ -480,7 +487,7 @@ def odometry_increments(
 _odometry_increments = _compiled(odometry_increments)
 
 
-@_compiled
+@_inlined
 def truth_move(
     s: FloatArray,
     p: FloatArray,
