@@ -651,16 +651,18 @@ class PathFollower:
         w_prev = self._omega
         mode, s_u, e, psi_r, kappa = self._reference_point(x, y, v_prev, dt)
         # The look-ahead ℓ = clamp(ℓ_min + g·v, ℓ_min, ℓ_max), m.
-        ell = cfg.lookahead_min_m + cfg.lookahead_gain_s * v_prev
-        if ell > cfg.lookahead_max_m:
-            ell = cfg.lookahead_max_m
-        elif ell < cfg.lookahead_min_m:
-            ell = cfg.lookahead_min_m
+        ell_min = cfg.lookahead_min_m
+        ell_max = cfg.lookahead_max_m
+        ell = ell_min + cfg.lookahead_gain_s * v_prev
+        if ell > ell_max:
+            ell = ell_max
+        elif ell < ell_min:
+            ell = ell_min
         epsi = wrap_angle(yaw - psi_r)
         dpsi = wrap_angle(psi_r - math.atan2(e, ell) - yaw)
         # Turns on the spot aim with the longest look-ahead: the aim is then insensitive to
         # millimetres of offset, and once aligned the driving law never asks for another turn.
-        dpsi_spot = wrap_angle(psi_r - math.atan2(e, cfg.lookahead_max_m) - yaw)
+        dpsi_spot = wrap_angle(psi_r - math.atan2(e, ell_max) - yaw)
         mode = self._next_mode(mode, dpsi_spot, v_prev, w_prev)
         if mode == "sweep":
             dpsi_spot = self._sweep_turn(psi_r, yaw, v_prev, w_prev)
@@ -672,20 +674,24 @@ class PathFollower:
         # The speed within |Δv| ≤ a·T of the last (a bound taken only when strictly past it, as
         # min and max do), and not backwards but to hold a pivot.
         v = v_t
-        if v_prev - cfg.max_decel_m_s2 * dt > v:
-            v = v_prev - cfg.max_decel_m_s2 * dt
-        if v_prev + cfg.max_accel_m_s2 * dt < v:
-            v = v_prev + cfg.max_accel_m_s2 * dt
+        v_low = v_prev - cfg.max_decel_m_s2 * dt
+        if v_low > v:
+            v = v_low
+        v_high = v_prev + cfg.max_accel_m_s2 * dt
+        if v_high < v:
+            v = v_high
         if v < 0.0 and not turning:
             v = 0.0
         w_t = self._yaw_rate_target(mode, v, e, kappa, epsi, dpsi, dpsi_spot, ell, w_prev)
         # The yaw rate within |Δω| ≤ α·T of the last and |ω| ≤ ω_max.
         da = cfg.max_yaw_accel_rad_s2 * dt
         w = w_t
-        if w_prev - da > w:
-            w = w_prev - da
-        if w_prev + da < w:
-            w = w_prev + da
+        w_low = w_prev - da
+        if w_low > w:
+            w = w_low
+        w_high = w_prev + da
+        if w_high < w:
+            w = w_high
         w_max = cfg.max_yaw_rate_rad_s
         if w > w_max:
             w = w_max

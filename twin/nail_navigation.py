@@ -729,9 +729,9 @@ class NailNavigation:
         """At the guidance rate: the covariance brought up to date, the misses (while the
         correction is on) and the line state."""
         line = self.line
-        line.cross_sigma_m = math.sqrt(
-            max(self.fixes.across_variance(estimate.yaw, self._bar_offset), 0)
-        )
+        variance = self.fixes.across_variance(estimate.yaw, self._bar_offset)
+        # max(variance, 0) written out (the same pick): this runs at every guidance step.
+        line.cross_sigma_m = math.sqrt(0 if variance < 0 else variance)
         if not enabled:
             return
         self._watch_for_misses(t, estimate)

@@ -238,30 +238,29 @@ class Twin:
     def _navigate(self) -> None:
         """Gyro and odometry (2), heading filter and estimate (3), covariance and nail
         correction (4)."""
-        t = self._k * self._dt
         nav_dt = self._nav_dt
         truth = self._truth
         gyro = self._gyro
         yaw = truth.yaw
-        gyro.sample((yaw - self._yaw_at_nav) / nav_dt, t)
+        gyro_rate = gyro.sample((yaw - self._yaw_at_nav) / nav_dt, self._k * self._dt)
         self._yaw_at_nav = yaw
         odometry = self._odometry
         ds, dyaw = odometry.update(*self._drive.counts())
         nails = self._nails
-        drift_rate = nails.drift_rate(gyro.rate_rad_s)
+        drift_rate = nails.drift_rate(gyro_rate)
         estimate = self._estimate
         heading_filter = self._filter
         heading_filter.predict(dyaw / nav_dt, drift_rate)
+        angle = gyro.angle_rad
         heading_filter.update_gyro(estimate.inertial_yaw_rad)
         yaw_before = estimate.yaw
         estimate.advance(ds, drift_rate)
-        angle = gyro.angle_rad
         gyro_turn = angle - self._gyro_angle_at_nav
         self._gyro_angle_at_nav = angle
         nails.step(ds, nav_dt, gyro_turn, yaw_before)
         if self._mode.nail_correction:
             nails.turn_step(estimate, ds, dyaw, gyro_turn, drift_rate * nav_dt, nav_dt)
-            nails.update(t, truth, estimate, odometry.odometer_m)
+            nails.update(self._k * self._dt, truth, estimate, odometry.odometer_m)
 
     def _guide(self) -> None:
         """The line watch and its response (5), the path follower on the estimate and a
