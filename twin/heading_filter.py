@@ -198,7 +198,7 @@ class HeadingFilter:
     @property
     def heading_rad(self) -> float:
         """The filtered heading ψ, unwrapped."""
-        return float(self.kf.x[0, 0])
+        return self.kf.x.item(0)
 
     @property
     def drift_rad(self) -> float:
