@@ -157,14 +157,16 @@ class LineWatch:
         if self.state == OFF:
             return
         sigma = self.cross_sigma_m
+        # window_open, read once: this runs at every guidance step.
+        window_open = self._window_fixes_left > 0
         if self.missed_in_row >= self._lost_after:
             state = LOST
             why = reason or f"{self.missed_in_row} nails in a row without a fix"
-        elif self.window_open and self.missed_in_row and self._window_fixes_left < WINDOW_FIXES:
+        elif window_open and self.missed_in_row and self._window_fixes_left < WINDOW_FIXES:
             # The chord had its chance: the nail after the window's first fix went by unread.
             state = LOST
             why = f"{reason or 'no fix'} at the nail after the fix window's first fix"
-        elif self.window_open:
+        elif window_open:
             state = DEGRADED
             why = reason or "fix window open"
         elif sigma > self._lost_sigma:
@@ -185,7 +187,8 @@ class LineWatch:
             self.response = self._lost_response
         elif state != LOST and self.response not in ("sweep", STANDSTILL):
             self.response = "none"
-        self._enter(state, t, why, estimate)
+        if state != self.state:
+            self._enter(state, t, why, estimate)
 
     def _enter(
         self, state: str, t: float, reason: str, estimate: Pose | Callable[[], Pose]
