@@ -159,7 +159,7 @@ class HeadingFilter:
         u = self._u_flat
         u[0] = odometry_yaw_rate_rad_s
         u[1] = drift_rate_rad_s
-        self._kf_predict(u=self._u)
+        self._kf_predict(self._u)
 
     def update_gyro(self, gyro_angle_rad: float) -> None:
         """Eqs. 7–9 with Z = the inertial unit's angle."""
