@@ -40,7 +40,8 @@ def spawn_generators(seed: int) -> dict[str, np.random.Generator]:
 
 class NormalStream:
     """Standard normal samples from one generator, handed out one at a time (:meth:`next`) or
-    a block at a time to a compiled loop (:meth:`take_block`, then :meth:`skip`)."""
+    a block at a time to a compiled loop (:meth:`take_block`, then :meth:`skip`; two streams
+    read in step at once: :func:`take_blocks`)."""
 
     __slots__ = ("_array", "_block", "_index", "_rng", "_size")
 
