@@ -28,13 +28,14 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-# Eq. 1 in the twin's frame, Δyaw = −Δθ of paper_heading_change bit for bit: its expression
-# lives with its compiled form, which moves the vehicle's truth at every base step.
+# Eq. 1 in the twin's frame, Δyaw = −Δθ of paper_heading_change bit for bit, and the angle
+# folded into (−π, π]: their expressions live with their compiled forms, which move the
+# vehicle's truth at every base step and sum the metrics.
+from twin.kernels import TWO_PI as TWO_PI
 from twin.kernels import odometry_increments as odometry_increments
+from twin.kernels import wrap_angle as wrap_angle
 
 FloatArray = NDArray[np.float64]
-
-TWO_PI = 2.0 * math.pi
 
 
 def yaw_from_paper_heading(theta_rad: float) -> float:
@@ -45,12 +46,6 @@ def yaw_from_paper_heading(theta_rad: float) -> float:
 def paper_heading_from_yaw(yaw_rad: float) -> float:
     """Paper heading θ (clockwise from +Y) of a yaw (counter-clockwise from +x)."""
     return wrap_angle(math.pi / 2.0 - yaw_rad)
-
-
-def wrap_angle(angle_rad: float) -> float:
-    """The angle folded into (−π, π]: the IEEE remainder by 2π (exact), with −π taken as π."""
-    wrapped = math.remainder(angle_rad, TWO_PI)
-    return math.pi if wrapped == -math.pi else wrapped
 
 
 def wrap_angles(angles_rad: ArrayLike) -> FloatArray:

@@ -33,7 +33,8 @@ import numpy as np
 import numpy.typing as npt
 from llvmlite import ir  # type: ignore[import-untyped]
 from numba import njit, types
-from numba.extending import intrinsic
+from numba.core import cgutils
+from numba.extending import intrinsic, overload
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -467,6 +468,61 @@ def wheel_step(s: FloatArray, p: FloatArray, n: IntArray, tables: FloatArray) ->
     turn = backlash_turn(s, WHEEL_BACKLASH, p, WHEEL_P_BACKLASH, turn)
     s[WHEEL_ANGLE] += turn
     return turn
+
+
+# -------------------------------------------------------------------------------- angles
+
+TWO_PI = 2.0 * math.pi
+
+
+@intrinsic
+def _remainder_intrinsic(typing_context: Any, x: Any, y: Any) -> Any:
+    """The C library's IEEE remainder of x by y, for compiled callers."""
+    signature = types.float64(types.float64, types.float64)
+
+    def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
+        double = ir.DoubleType()
+        function = cgutils.get_or_insert_function(
+            builder.module, ir.FunctionType(double, [double, double]), "remainder"
+        )
+        return builder.call(function, args)
+
+    return signature, codegen
+
+
+_remainder = cast(Callable[[float, float], float], _remainder_intrinsic)
+
+
+@overload(math.remainder)
+def _remainder_overload(x: Any, y: Any) -> Any:
+    """``math.remainder`` in compiled code (numba has none): the IEEE remainder is exact, so
+    the C library's is Python's to the bit; an infinite x or a zero y raises ValueError, and a
+    NaN passes through, as in Python."""
+    if not (isinstance(x, types.Float) and isinstance(y, types.Float)):
+        return None
+
+    def remainder(x: Any, y: Any) -> Any:
+        if x != x:
+            return x
+        if y != y:
+            return y
+        if math.isinf(x) or y == 0.0:
+            raise ValueError("math domain error")
+        return _remainder(x, y)
+
+    return remainder
+
+
+def wrap_angle(angle_rad: float) -> float:
+    """The angle folded into (−π, π]: the IEEE remainder by 2π (exact), with −π taken as π.
+
+    Plain Python for Python callers; compiled callers take :func:`_wrap_angle`, the same
+    source compiled."""
+    wrapped = math.remainder(angle_rad, TWO_PI)
+    return math.pi if wrapped == -math.pi else wrapped
+
+
+_wrap_angle = _compiled(wrap_angle)
 
 
 # ------------------------------------------------------------------------------- vehicle
@@ -1036,3 +1092,65 @@ def fix_across_variance(
     (:meth:`twin.fix_filter.FixFilter.across_variance`)."""
     fix_flush(P, a, q)
     return across_variance(P, yaw, lever)
+
+
+# -------------------------------------------------------------------------------- metrics
+
+#: Running figures (:class:`~twin.metrics.MetricsAccumulator`): the sums of |Δx|, |Δy| and of
+#: the two heading errors squared, the samples, and the largest cross-track offset and heading
+#: error.
+METRICS_SUM_DX, METRICS_SUM_DY, METRICS_SUM_H2, METRICS_SUM_I2, METRICS_SAMPLES = range(5)
+METRICS_MAX_CROSS_TRACK, METRICS_MAX_HEADING_ERROR = 5, 6
+METRICS_STATE = 7
+
+
+@_compiled
+def metrics_add(
+    m: FloatArray,
+    dx: float,
+    dy: float,
+    cross_track: float,
+    heading_error: float,
+    inertial_heading_error: float,
+) -> None:
+    """One sample of the running figures (:meth:`twin.metrics.MetricsAccumulator.add`): the
+    deviations from the nearest path point, and the two heading errors (wrapped)."""
+    m[METRICS_SUM_DX] += abs(dx)
+    m[METRICS_SUM_DY] += abs(dy)
+    heading_error = _wrap_angle(heading_error)
+    inertial_heading_error = _wrap_angle(inertial_heading_error)
+    m[METRICS_SUM_H2] += heading_error * heading_error
+    m[METRICS_SUM_I2] += inertial_heading_error * inertial_heading_error
+    m[METRICS_SAMPLES] += 1.0
+    # max() written out (the same pick: the new value only when strictly larger).
+    cross_track = abs(cross_track)
+    if cross_track > m[METRICS_MAX_CROSS_TRACK]:
+        m[METRICS_MAX_CROSS_TRACK] = cross_track
+    heading_error = abs(heading_error)
+    if heading_error > m[METRICS_MAX_HEADING_ERROR]:
+        m[METRICS_MAX_HEADING_ERROR] = heading_error
+
+
+@_compiled
+def track_sample(
+    m: FloatArray,
+    x: float,
+    y: float,
+    heading_error: float,
+    inertial_heading_error: float,
+    progress: float,
+    window: float,
+    slack: float,
+    closed: bool,
+    length: float,
+    segments: FloatArray,
+    stations: FloatArray,
+    snap: float,
+) -> tuple[float, float, float, float, bool]:
+    """One sample of the truth against the path (:meth:`twin.metrics.PathTracking.sample`):
+    :func:`path_reference`, then :func:`metrics_add` with its deviations; path_reference's
+    result."""
+    result = path_reference(x, y, progress, window, slack, closed, length, segments, stations, snap)
+    _progress, ref_x, ref_y, cross, _reseated = result
+    metrics_add(m, x - ref_x, y - ref_y, cross, heading_error, inertial_heading_error)
+    return result

@@ -27,8 +27,9 @@ error of its own: a labelled option of the metric, for comparing with a measured
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from twin import kernels
-from twin.frames import wrap_angle
 from twin.noise import NormalStream, spawn_generators
 from twin.paths import Path
 from twin.records import slot_init
@@ -93,28 +94,26 @@ class Metrics:
 
 
 class MetricsAccumulator:
-    """Sums that give the running figures."""
+    """Sums that give the running figures (kept in an array laid out in :mod:`twin.kernels`,
+    which :func:`~twin.kernels.metrics_add` adds a sample to)."""
 
-    __slots__ = (
-        "_sum_dx",
-        "_sum_dy",
-        "_sum_h2",
-        "_sum_i2",
-        "laps",
-        "max_cross_track",
-        "max_heading_error",
-        "samples",
-    )
+    __slots__ = ("_m", "laps")
 
     def __init__(self) -> None:
-        self._sum_dx = 0.0
-        self._sum_dy = 0.0
-        self._sum_h2 = 0.0
-        self._sum_i2 = 0.0
-        self.samples = 0
-        self.max_cross_track = 0.0
-        self.max_heading_error = 0.0
+        self._m: kernels.FloatArray = np.zeros(kernels.METRICS_STATE)
         self.laps = 0
+
+    @property
+    def samples(self) -> int:
+        return int(self._m[kernels.METRICS_SAMPLES])
+
+    @property
+    def max_cross_track(self) -> float:
+        return float(self._m[kernels.METRICS_MAX_CROSS_TRACK])
+
+    @property
+    def max_heading_error(self) -> float:
+        return float(self._m[kernels.METRICS_MAX_HEADING_ERROR])
 
     def add(
         self,
@@ -125,32 +124,29 @@ class MetricsAccumulator:
         inertial_heading_error: float,
     ) -> None:
         """One sample: deviations from the nearest path point, and the two heading errors."""
-        self._sum_dx += abs(dx)
-        self._sum_dy += abs(dy)
-        heading_error = wrap_angle(heading_error)
-        inertial_heading_error = wrap_angle(inertial_heading_error)
-        self._sum_h2 += heading_error * heading_error
-        self._sum_i2 += inertial_heading_error * inertial_heading_error
-        self.samples += 1
-        # max() written out (the same pick: the new value only when strictly larger).
-        cross_track = abs(cross_track)
-        if cross_track > self.max_cross_track:
-            self.max_cross_track = cross_track
-        heading_error = abs(heading_error)
-        if heading_error > self.max_heading_error:
-            self.max_heading_error = heading_error
+        kernels.metrics_add(
+            self._m,
+            float(dx),
+            float(dy),
+            float(cross_track),
+            float(heading_error),
+            float(inertial_heading_error),
+        )
 
     def snapshot(self, distance_m: float) -> Metrics:
         """The figures so far."""
-        n = max(self.samples, 1)
+        sum_dx, sum_dy, sum_h2, sum_i2, samples, max_cross_track, max_heading_error = (
+            self._m.tolist()
+        )
+        n = max(int(samples), 1)
         return Metrics(
-            samples=self.samples,
-            mean_abs_x_dev_m=self._sum_dx / n,
-            mean_abs_y_dev_m=self._sum_dy / n,
-            heading_rms_error_rad=math.sqrt(self._sum_h2 / n),
-            inertial_heading_rms_error_rad=math.sqrt(self._sum_i2 / n),
-            max_cross_track_m=self.max_cross_track,
-            max_heading_error_rad=self.max_heading_error,
+            samples=int(samples),
+            mean_abs_x_dev_m=sum_dx / n,
+            mean_abs_y_dev_m=sum_dy / n,
+            heading_rms_error_rad=math.sqrt(sum_h2 / n),
+            inertial_heading_rms_error_rad=math.sqrt(sum_i2 / n),
+            max_cross_track_m=max_cross_track,
+            max_heading_error_rad=max_heading_error,
             laps=self.laps,
             distance_m=distance_m,
         )
@@ -183,9 +179,26 @@ class PathTracking:
         """One sample at the true position (x, y), with the two heading errors against the
         truth and the guidance's progress along the path (which counts the laps)."""
         path = self._path
-        ref_x, ref_y, cross_track = self.reference.nearest(x, y)
+        # The reference's nearest() and the metrics' add() in one compiled call.
+        reference = self.reference
+        reference.s, ref_x, ref_y, cross_track, reseated = kernels.track_sample(
+            self.metrics._m,
+            float(x),
+            float(y),
+            float(heading_error),
+            float(inertial_heading_error),
+            reference.s,
+            TRUTH_SEARCH_WINDOW_M,
+            RESEAT_SLACK_M,
+            reference._closed,
+            reference._length,
+            reference._segments,
+            reference._stations,
+            reference._snap,
+        )
+        if reseated:
+            reference.reseated += 1
         self.ref_x, self.ref_y, self.cross_track_m = ref_x, ref_y, cross_track
-        self.metrics.add(x - ref_x, y - ref_y, cross_track, heading_error, inertial_heading_error)
         if path.closed:
             self.metrics.laps = int(progress_m // path.length)
 

@@ -4,6 +4,7 @@ and the fix filter's compiled propagation and variance against numpy's products.
 import math
 
 import numpy as np
+import pytest
 
 from twin import kernels
 from twin.config import TwinConfig
@@ -209,6 +210,35 @@ def test_the_fix_filter_s_compiled_steps_are_its_equations() -> None:
     assert steps[kernels.FIX_G_HEADING] == g_heading
     fixes.flush()
     assert np.array_equal(fixes.P, P)
+
+
+def test_the_compiled_wrap_is_python_s_bit_for_bit() -> None:
+    """The angle folded into (−π, π] compiled (math.remainder from the C library) is Python's,
+    sign of zero included, at random angles, at odd multiples of π (the ties) and beyond; an
+    infinite angle raises as in Python and a NaN passes through."""
+    rng = np.random.default_rng(14)
+    angles = [
+        *rng.uniform(-50.0, 50.0, 20000).tolist(),
+        *rng.normal(0.0, 4.0, 20000).tolist(),
+        *(k * math.pi for k in range(-9, 10)),
+        *(k * kernels.TWO_PI for k in range(-9, 10)),
+        0.0,
+        -0.0,
+        5e-324,
+        -1e-300,
+        1e300,
+        -1e300,
+    ]
+    for angle in angles:
+        expected = kernels.wrap_angle(angle)
+        got = kernels._wrap_angle(angle)
+        assert got == expected and math.copysign(1.0, got) == math.copysign(1.0, expected)
+    assert math.isnan(kernels._wrap_angle(math.nan))
+    for angle in (math.inf, -math.inf):
+        with pytest.raises(ValueError):
+            kernels.wrap_angle(angle)
+        with pytest.raises(ValueError):
+            kernels._wrap_angle(angle)
 
 
 def test_the_compiled_nearest_point_is_the_search_s_point() -> None:
