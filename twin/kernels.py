@@ -1,7 +1,8 @@
 """The arithmetic of the twin's hot loops, compiled: the base step (the wheels' speed loops,
 motors, gearboxes and encoders, and the true motion of the vehicle they drive), the nearest
 point of a path (and, on it, the path follower's reference and the metrics' reference point),
-and the fix filter's covariance step.
+the metrics' running figures, and the fix filter's steps, covariance step and variance across
+the heading.
 
 These functions are the only implementation of what they compute; the classes that model each
 part (:class:`~twin.motor.DcMotor`, :class:`~twin.motor.Backlash`,
@@ -9,7 +10,7 @@ part (:class:`~twin.motor.DcMotor`, :class:`~twin.motor.Backlash`,
 :class:`~twin.control.FuzzyPid`, :class:`~twin.control.FuzzyTuner`,
 :class:`~twin.drive.WheelDrive`, :class:`~twin.vehicle.VehicleTruth`, :class:`~twin.paths.Path`,
 :class:`~twin.guidance.PathFollower`, :class:`~twin.metrics.PathReference`,
-:class:`~twin.fix_filter.FixFilter`) keep their state and their constants in small arrays, laid
+:class:`~twin.metrics.MetricsAccumulator`, :class:`~twin.fix_filter.FixFilter`) keep their state and their constants in small arrays, laid
 out as below, and call them; a function takes each array with the offset of its part's block in
 it (0 for a part's own array, the block's place in a wheel's). The equations are written out,
 with their sources, in those modules' docstrings; each function here names its model.
@@ -19,7 +20,8 @@ what makes the base step cheap: a 1 ms step of Python calls costs microseconds, 
 compiled a few hundred nanoseconds. The functions are compiled with numba on first use (and
 cached beside this module, or in ``NUMBA_CACHE_DIR``) in IEEE arithmetic, with no fast-math, so
 they give the same bits as the same expressions evaluated by Python; ``math.sin``,
-``math.cos`` and ``math.sqrt`` call the same C library. The one fused multiply-add is the fix
+``math.cos`` and ``math.sqrt`` call the same C library, and so does ``math.remainder``, which
+numba lacks and this module provides (:func:`_remainder_overload`). The one fused multiply-add is the fix
 filter's, which sums its matrix products as the BLAS behind numpy does (:func:`_product`).
 Keeping every compiled function in this one module keeps numba's cache, which is kept per
 source file, from holding one compiled against an older version of another.
@@ -33,7 +35,8 @@ import numpy as np
 import numpy.typing as npt
 from llvmlite import ir  # type: ignore[import-untyped]
 from numba import njit, types
-from numba.extending import intrinsic
+from numba.core import cgutils
+from numba.extending import intrinsic, overload
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -75,9 +78,16 @@ class ArrayPart:
 
 def _compiled(function: _Function) -> _Function:
     """``function`` compiled on its first call (and cached), with its signature kept for
-    type checking. (numba's own inlining of callees into compiled callers would save a few
-    per cent of :func:`drive_steps` and double the time the first run spends compiling.)"""
+    type checking."""
     return cast(_Function, njit(cache=True)(function))
+
+
+def _inlined(function: _Function) -> _Function:
+    """:func:`_compiled`, and inlined by numba into the compiled functions that call it: the
+    parts of the base step, so that :func:`drive_steps` is one loop with no calls but to the
+    fuzzy tuner's (about a fifth less time per step for a few tenths of a second more on the
+    first compile). Called from Python it is an ordinary compiled function."""
+    return cast(_Function, njit(cache=True, inline="always")(function))
 
 
 # ------------------------------------------------------------------------------- layouts
@@ -177,7 +187,7 @@ TRUTH_PARAMS = 4
 # --------------------------------------------------------------------------------- motor
 
 
-@_compiled
+@_inlined
 def motor_step(
     x: FloatArray, xo: int, c: FloatArray, co: int, voltage: float, load_torque_nm: float
 ) -> float:
@@ -222,7 +232,7 @@ def motor_step(
     return w * c[co + MOTOR_INV_N]
 
 
-@_compiled
+@_inlined
 def backlash_turn(x: FloatArray, xo: int, c: FloatArray, co: int, output_turn_rad: float) -> float:
     """The wheel's turn when the gearbox's output turns by ``output_turn_rad`` (kinematic
     backlash, :class:`~twin.motor.Backlash`): θ_w ← clamp(θ_w, θ_g − b/2, θ_g + b/2)."""
@@ -240,7 +250,7 @@ def backlash_turn(x: FloatArray, xo: int, c: FloatArray, co: int, output_turn_ra
 # ------------------------------------------------------------------------------- encoder
 
 
-@_compiled
+@_inlined
 def encoder_sample(n: IntArray, c: FloatArray, co: int, angle_rad: float) -> float:
     """Read the encoder at ``angle_rad`` (:class:`~twin.sensors.Encoder`): the count is the
     floor of the angle in counts; the windowed speed (c_k − c_{k−W})/(W·dt), rad/s."""
@@ -257,7 +267,7 @@ def encoder_sample(n: IntArray, c: FloatArray, co: int, angle_rad: float) -> flo
 # ------------------------------------------------------------------------ speed control
 
 
-@_compiled
+@_inlined
 def pid_step(x: FloatArray, xo: int, c: FloatArray, co: int, e: float) -> float:
     """One sample of the incremental PID, eq. 10 (:mod:`twin.control`), clamped at the output
     limit."""
@@ -284,7 +294,7 @@ def pid_step(x: FloatArray, xo: int, c: FloatArray, co: int, e: float) -> float:
     return u
 
 
-@_compiled
+@_inlined
 def pid_update(
     x: FloatArray, xo: int, c: FloatArray, co: int, setpoint: float, measurement: float
 ) -> float:
@@ -390,7 +400,7 @@ def _fuzzy_tie(
     return result[0], result[1], result[2]
 
 
-@_compiled
+@_inlined
 def fuzzy_pid_update(
     x: FloatArray,
     xo: int,
@@ -424,7 +434,7 @@ def fuzzy_pid_update(
 # --------------------------------------------------------------------------- wheel drive
 
 
-@_compiled
+@_inlined
 def wheel_step(s: FloatArray, p: FloatArray, n: IntArray, tables: FloatArray) -> float:
     """One base step of a drive wheel (:class:`~twin.drive.WheelDrive`): the speed loop on
     the encoder's windowed speed, the motor, the gearbox output's trapezoidal turn
@@ -462,6 +472,61 @@ def wheel_step(s: FloatArray, p: FloatArray, n: IntArray, tables: FloatArray) ->
     return turn
 
 
+# -------------------------------------------------------------------------------- angles
+
+TWO_PI = 2.0 * math.pi
+
+
+@intrinsic
+def _remainder_intrinsic(typing_context: Any, x: Any, y: Any) -> Any:
+    """The C library's IEEE remainder of x by y, for compiled callers."""
+    signature = types.float64(types.float64, types.float64)
+
+    def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
+        double = ir.DoubleType()
+        function = cgutils.get_or_insert_function(
+            builder.module, ir.FunctionType(double, [double, double]), "remainder"
+        )
+        return builder.call(function, args)
+
+    return signature, codegen
+
+
+_remainder = cast(Callable[[float, float], float], _remainder_intrinsic)
+
+
+@overload(math.remainder)
+def _remainder_overload(x: Any, y: Any) -> Any:
+    """``math.remainder`` in compiled code (numba has none): the IEEE remainder is exact, so
+    the C library's is Python's to the bit; an infinite x or a zero y raises ValueError, and a
+    NaN passes through, as in Python."""
+    if not (isinstance(x, types.Float) and isinstance(y, types.Float)):
+        return None
+
+    def remainder(x: Any, y: Any) -> Any:
+        if x != x:
+            return x
+        if y != y:
+            return y
+        if math.isinf(x) or y == 0.0:
+            raise ValueError("math domain error")
+        return _remainder(x, y)
+
+    return remainder
+
+
+def wrap_angle(angle_rad: float) -> float:
+    """The angle folded into (−π, π]: the IEEE remainder by 2π (exact), with −π taken as π.
+
+    Plain Python for Python callers; compiled callers take :func:`_wrap_angle`, the same
+    source compiled."""
+    wrapped = math.remainder(angle_rad, TWO_PI)
+    return math.pi if wrapped == -math.pi else wrapped
+
+
+_wrap_angle = _compiled(wrap_angle)
+
+
 # ------------------------------------------------------------------------------- vehicle
 
 
@@ -480,7 +545,7 @@ def odometry_increments(
 _odometry_increments = _compiled(odometry_increments)
 
 
-@_compiled
+@_inlined
 def truth_move(
     s: FloatArray,
     p: FloatArray,
@@ -954,3 +1019,140 @@ def across_variance(P: FloatArray, yaw: float, lever: float) -> float:
     v1 = _fma(lever, P[2, 1], _fma(h0, P[0, 1], h1 * P[1, 1]))
     v2 = _fma(lever, P[2, 2], _fma(h0, P[0, 2], h1 * P[1, 2]))
     return _fma(v2, lever, _fma(v1, h1, v0 * h0))
+
+
+#: Fix filter (:class:`~twin.fix_filter.FixFilter`), the navigation steps accumulated since
+#: the last flush: the position's sensitivity to the heading (u, w), the time and the gyro's
+#: turn, the position block of Q; then the sensitivity g to a drift change since the last fix
+#: (e_x, e_y, φ), which a flush keeps. Its constants: q_t and q_n per metre, q_φ and q_β per
+#: second.
+FIX_U, FIX_W, FIX_DT, FIX_DTURN, FIX_Q_XX, FIX_Q_XY, FIX_Q_YY = range(7)
+FIX_G_EX, FIX_G_EY, FIX_G_HEADING = range(7, 10)
+FIX_STEPS = 10
+FIX_Q_ALONG, FIX_Q_ACROSS, FIX_Q_HEADING, FIX_Q_BIAS = range(4)
+FIX_PARAMS = 4
+
+
+@_compiled
+def fix_step(
+    a: FloatArray, q: FloatArray, distance: float, dt: float, gyro_turn: float, yaw: float
+) -> None:
+    """One navigation step of the fix filter's estimate, accumulated in ``a``
+    (:meth:`twin.fix_filter.FixFilter.step`): it travels ``distance`` along ``yaw`` in ``dt``
+    while the gyro turns ``gyro_turn``; the sensitivity g carried along."""
+    c = math.cos(yaw)
+    s = math.sin(yaw)
+    # The step's displacement in the floor frame.
+    dx = distance * c
+    dy = distance * s
+    a[FIX_U] -= dy
+    a[FIX_W] += dx
+    a[FIX_DT] += dt
+    a[FIX_DTURN] += gyro_turn
+    g_heading = a[FIX_G_HEADING]
+    a[FIX_G_EX] -= dy * g_heading
+    a[FIX_G_EY] += dx * g_heading
+    a[FIX_G_HEADING] = g_heading - dt
+    travel = abs(distance)
+    if travel > 0.0:
+        along = q[FIX_Q_ALONG] * travel
+        across = q[FIX_Q_ACROSS] * travel
+        # q_t·t·tᵀ + q_n·n·nᵀ with t = (c, s), n = (−s, c)
+        a[FIX_Q_XX] += along * c * c + across * s * s
+        a[FIX_Q_XY] += (along - across) * c * s
+        a[FIX_Q_YY] += along * s * s + across * c * c
+
+
+@_compiled
+def fix_flush(P: FloatArray, a: FloatArray, q: FloatArray) -> None:
+    """Apply the steps accumulated in ``a`` to P (:func:`covariance_step`) and clear them
+    (:meth:`twin.fix_filter.FixFilter.flush`); nothing when there are none."""
+    dt = a[FIX_DT]
+    if dt == 0.0 and a[FIX_U] == 0.0 and a[FIX_W] == 0.0:
+        return
+    covariance_step(
+        P,
+        a[FIX_U],
+        a[FIX_W],
+        dt,
+        a[FIX_DTURN],
+        a[FIX_Q_XX],
+        a[FIX_Q_XY],
+        a[FIX_Q_YY],
+        q[FIX_Q_HEADING] * dt,
+        q[FIX_Q_BIAS] * dt,
+    )
+    for k in range(FIX_G_EX):
+        a[k] = 0.0
+
+
+@_compiled
+def fix_across_variance(
+    P: FloatArray, a: FloatArray, q: FloatArray, yaw: float, lever: float
+) -> float:
+    """:func:`fix_flush`, then :func:`across_variance` of the flushed P
+    (:meth:`twin.fix_filter.FixFilter.across_variance`)."""
+    fix_flush(P, a, q)
+    return across_variance(P, yaw, lever)
+
+
+# -------------------------------------------------------------------------------- metrics
+
+#: Running figures (:class:`~twin.metrics.MetricsAccumulator`): the sums of |Δx|, |Δy| and of
+#: the two heading errors squared, the samples, and the largest cross-track offset and heading
+#: error.
+METRICS_SUM_DX, METRICS_SUM_DY, METRICS_SUM_H2, METRICS_SUM_I2, METRICS_SAMPLES = range(5)
+METRICS_MAX_CROSS_TRACK, METRICS_MAX_HEADING_ERROR = 5, 6
+METRICS_STATE = 7
+
+
+@_compiled
+def metrics_add(
+    m: FloatArray,
+    dx: float,
+    dy: float,
+    cross_track: float,
+    heading_error: float,
+    inertial_heading_error: float,
+) -> None:
+    """One sample of the running figures (:meth:`twin.metrics.MetricsAccumulator.add`): the
+    deviations from the nearest path point, and the two heading errors (wrapped)."""
+    m[METRICS_SUM_DX] += abs(dx)
+    m[METRICS_SUM_DY] += abs(dy)
+    heading_error = _wrap_angle(heading_error)
+    inertial_heading_error = _wrap_angle(inertial_heading_error)
+    m[METRICS_SUM_H2] += heading_error * heading_error
+    m[METRICS_SUM_I2] += inertial_heading_error * inertial_heading_error
+    m[METRICS_SAMPLES] += 1.0
+    # max() written out (the same pick: the new value only when strictly larger).
+    cross_track = abs(cross_track)
+    if cross_track > m[METRICS_MAX_CROSS_TRACK]:
+        m[METRICS_MAX_CROSS_TRACK] = cross_track
+    heading_error = abs(heading_error)
+    if heading_error > m[METRICS_MAX_HEADING_ERROR]:
+        m[METRICS_MAX_HEADING_ERROR] = heading_error
+
+
+@_compiled
+def track_sample(
+    m: FloatArray,
+    x: float,
+    y: float,
+    heading_error: float,
+    inertial_heading_error: float,
+    progress: float,
+    window: float,
+    slack: float,
+    closed: bool,
+    length: float,
+    segments: FloatArray,
+    stations: FloatArray,
+    snap: float,
+) -> tuple[float, float, float, float, bool]:
+    """One sample of the truth against the path (:meth:`twin.metrics.PathTracking.sample`):
+    :func:`path_reference`, then :func:`metrics_add` with its deviations; path_reference's
+    result."""
+    result = path_reference(x, y, progress, window, slack, closed, length, segments, stations, snap)
+    _progress, ref_x, ref_y, cross, _reseated = result
+    metrics_add(m, x - ref_x, y - ref_y, cross, heading_error, inertial_heading_error)
+    return result
