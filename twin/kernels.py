@@ -1131,28 +1131,3 @@ def metrics_add(
     heading_error = abs(heading_error)
     if heading_error > m[METRICS_MAX_HEADING_ERROR]:
         m[METRICS_MAX_HEADING_ERROR] = heading_error
-
-
-@_compiled
-def track_sample(
-    m: FloatArray,
-    x: float,
-    y: float,
-    heading_error: float,
-    inertial_heading_error: float,
-    progress: float,
-    window: float,
-    slack: float,
-    closed: bool,
-    length: float,
-    segments: FloatArray,
-    stations: FloatArray,
-    snap: float,
-) -> tuple[float, float, float, float, bool]:
-    """One sample of the truth against the path (:meth:`twin.metrics.PathTracking.sample`):
-    :func:`path_reference`, then :func:`metrics_add` with its deviations; path_reference's
-    result."""
-    result = path_reference(x, y, progress, window, slack, closed, length, segments, stations, snap)
-    _progress, ref_x, ref_y, cross, _reseated = result
-    metrics_add(m, x - ref_x, y - ref_y, cross, heading_error, inertial_heading_error)
-    return result

@@ -179,25 +179,8 @@ class PathTracking:
         """One sample at the true position (x, y), with the two heading errors against the
         truth and the guidance's progress along the path (which counts the laps)."""
         path = self._path
-        # The reference's nearest() and the metrics' add() in one compiled call.
-        reference = self.reference
-        reference.s, ref_x, ref_y, cross_track, reseated = kernels.track_sample(
-            self.metrics._m,
-            float(x),
-            float(y),
-            float(heading_error),
-            float(inertial_heading_error),
-            reference.s,
-            TRUTH_SEARCH_WINDOW_M,
-            RESEAT_SLACK_M,
-            reference._closed,
-            reference._length,
-            reference._segments,
-            reference._stations,
-            reference._snap,
-        )
-        if reseated:
-            reference.reseated += 1
+        ref_x, ref_y, cross_track = self.reference.nearest(x, y)
+        self.metrics.add(x - ref_x, y - ref_y, cross_track, heading_error, inertial_heading_error)
         self.ref_x, self.ref_y, self.cross_track_m = ref_x, ref_y, cross_track
         if path.closed:
             self.metrics.laps = int(progress_m // path.length)
