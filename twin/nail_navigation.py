@@ -438,6 +438,7 @@ class NailNavigation:
         self._turn_cut = False
         self._turn_rate = navigation.turn_rate_threshold_rad_s
         self._standstill_s = navigation.window_standstill_s if nails.heading_fix else 0.0
+        self._standstill_wanted = False
         self._end_standstill()
         # One standstill per window: once the drift is read, a second reads nothing new.
         self._window_stood = False
@@ -625,6 +626,10 @@ class NailNavigation:
         self.line.response = STANDSTILL
 
     def _end_standstill(self) -> None:
+        """No standstill (any more): its sums cleared, and a response that was the
+        standstill's is over."""
+        if self._standstill_wanted and self.line.response == STANDSTILL:
+            self.line.response = "none"
         self._standstill_wanted = False
         self._still_gyro = self._still_odometry = self._still_drift_removed = 0.0
         self._still_time = self._still_travel = self._rest_time = self._waited = 0.0
@@ -657,7 +662,6 @@ class NailNavigation:
         if self._still_time < self._standstill_s:
             if self._waited > self._standstill_s + REST_SETTLE_S + STANDSTILL_GRACE_S:
                 self._end_standstill()
-                self.line.response = "none"
             return
         nav = self._nav
         duration = self._still_time
@@ -667,7 +671,6 @@ class NailNavigation:
             nav.odometry_yaw_sigma_rad_per_m * self._still_travel
         ) ** 2
         self._end_standstill()
-        self.line.response = "none"
         self._weigh_gyro_angle(estimate, duration, turned, innovation, variance)
 
     def _weigh_gyro_angle(
