@@ -264,6 +264,21 @@ def test_a_standstill_the_vehicle_never_comes_to_is_given_up() -> None:
     assert not nails.standstill_wanted and nails.line.response == "none"
 
 
+def test_a_standstill_that_ends_after_the_line_was_lost_leaves_the_alarm_up() -> None:
+    """The line lost while the vehicle stands (the alarm's ``stop``): the drift is still read,
+    and the standstill's end does not release the vehicle."""
+    twin = Twin(TwinConfig(), seed=0)
+    nails = twin._nails
+    estimate = twin._estimate
+    nails.line.open_window(0.0, estimate.pose(), "switched on")
+    nails._begin_standstill()
+    nails.line.response = "stop"
+    dt = 0.01
+    for _ in range(int((0.3 + 2.0) / dt) + 10):
+        nails.turn_step(estimate, 0.0, 0.0, 0.0, 0.0, dt)  # at rest
+    assert not nails.standstill_wanted and nails.line.response == "stop"
+
+
 # ---------------------------------------------------------------- keeping the line
 
 
