@@ -28,10 +28,13 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-# Eq. 1 in the twin's frame, Δyaw = −Δθ of paper_heading_change bit for bit, and the angle
-# folded into (−π, π]: their expressions live with their compiled forms, which move the
-# vehicle's truth at every base step and sum the metrics.
+# Eq. 1 in the twin's frame, Δyaw = −Δθ of paper_heading_change bit for bit, eqs. 13–15 in
+# the twin's frame, and the angle folded into (−π, π]: their expressions live with their
+# compiled forms, which move the vehicle's truth at every base step, dead-reckon the odometry
+# and sum the metrics.
 from twin.kernels import TWO_PI as TWO_PI
+from twin.kernels import advance_along_heading as advance_along_heading
+from twin.kernels import dead_reckoning_step as dead_reckoning_step
 from twin.kernels import odometry_increments as odometry_increments
 from twin.kernels import wrap_angle as wrap_angle
 
@@ -71,20 +74,3 @@ def paper_dead_reckoning_step(
 ) -> tuple[float, float, float]:
     """One step of the paper's eqs. 13–15 in the paper's own convention (X, Y, θ from +Y)."""
     return x + distance * math.sin(theta), y + distance * math.cos(theta), theta + delta_theta
-
-
-def advance_along_heading(x: float, y: float, yaw: float, distance: float) -> tuple[float, float]:
-    """Eqs. 13–14 in the twin's frame: x + d·cos yaw, y + d·sin yaw, yaw held over the step."""
-    return x + distance * math.cos(yaw), y + distance * math.sin(yaw)
-
-
-def dead_reckoning_step(
-    x: float, y: float, yaw: float, distance: float, delta_yaw: float
-) -> tuple[float, float, float]:
-    """Eqs. 13–15 in the twin's frame: advance along the heading held over the step, then turn.
-
-    The paper evaluates the heading at the start of the step (θ_{k−1}); the twin does the same so
-    that its dead reckoning is the paper's, term for term.
-    """
-    x_new, y_new = advance_along_heading(x, y, yaw, distance)
-    return x_new, y_new, yaw + delta_yaw

@@ -36,7 +36,7 @@ import numpy.typing as npt
 from llvmlite import ir  # type: ignore[import-untyped]
 from numba import njit, types
 from numba.core import cgutils
-from numba.extending import intrinsic, overload
+from numba.extending import intrinsic, overload, register_jitable
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -80,6 +80,13 @@ def _compiled(function: _Function) -> _Function:
     """``function`` compiled on its first call (and cached), with its signature kept for
     type checking."""
     return cast(_Function, njit(cache=True)(function))
+
+
+def _jitable(function: _Function) -> _Function:
+    """``function`` as it is for Python callers, and compiled into the compiled functions that
+    call it (one source for both: small enough that a compiled call from Python would cost
+    more than its arithmetic)."""
+    return cast(_Function, register_jitable(function))
 
 
 def _inlined(function: _Function) -> _Function:
@@ -543,6 +550,52 @@ def odometry_increments(
 
 
 _odometry_increments = _compiled(odometry_increments)
+
+
+@_jitable
+def advance_along_heading(x: float, y: float, yaw: float, distance: float) -> tuple[float, float]:
+    """Eqs. 13–14 in the twin's frame (:mod:`twin.frames`): x + d·cos yaw, y + d·sin yaw, yaw
+    held over the step."""
+    return x + distance * math.cos(yaw), y + distance * math.sin(yaw)
+
+
+@_jitable
+def dead_reckoning_step(
+    x: float, y: float, yaw: float, distance: float, delta_yaw: float
+) -> tuple[float, float, float]:
+    """Eqs. 13–15 in the twin's frame: advance along the heading held over the step, then turn.
+
+    The paper evaluates the heading at the start of the step (θ_{k−1}); the twin does the same so
+    that its dead reckoning is the paper's, term for term.
+    """
+    x_new, y_new = advance_along_heading(x, y, yaw, distance)
+    return x_new, y_new, yaw + delta_yaw
+
+
+#: Wheel odometry (:class:`~twin.odometry.WheelOdometry`), state: the dead-reckoned pose, the
+#: odometer and the two encoders' counts at the last step (whole numbers, exact in a float).
+ODOMETRY_X, ODOMETRY_Y, ODOMETRY_YAW, ODOMETRY_ODOMETER = range(4)
+ODOMETRY_COUNT_LEFT, ODOMETRY_COUNT_RIGHT = 4, 5
+ODOMETRY_STATE = 6
+
+
+@_compiled
+def odometry_step(
+    s: FloatArray, count_left: int, count_right: int, metres_per_count: float, track_m: float
+) -> tuple[float, float]:
+    """One step of the wheel odometry: the wheels' travel since the last counts, eq. 1 and
+    eqs. 13–15 on it, the odometer; the travel d and heading change Δyaw."""
+    d_left = (count_left - s[ODOMETRY_COUNT_LEFT]) * metres_per_count
+    d_right = (count_right - s[ODOMETRY_COUNT_RIGHT]) * metres_per_count
+    s[ODOMETRY_COUNT_LEFT] = count_left
+    s[ODOMETRY_COUNT_RIGHT] = count_right
+    ds, dyaw = _odometry_increments(d_left, d_right, track_m)
+    x, y, yaw = dead_reckoning_step(s[ODOMETRY_X], s[ODOMETRY_Y], s[ODOMETRY_YAW], ds, dyaw)
+    s[ODOMETRY_X] = x
+    s[ODOMETRY_Y] = y
+    s[ODOMETRY_YAW] = yaw
+    s[ODOMETRY_ODOMETER] += abs(ds)
+    return ds, dyaw
 
 
 @_inlined

@@ -9,42 +9,48 @@ pose: what the encoders alone would say, kept beside the navigation estimate. Th
 chords by.
 """
 
-from twin.frames import dead_reckoning_step, odometry_increments
+import numpy as np
+
+from twin import kernels
 
 
 class WheelOdometry:
-    """The encoders' odometry (eq. 1) and the pose dead-reckoned from it (eqs. 13–15)."""
+    """The encoders' odometry (eq. 1) and the pose dead-reckoned from it (eqs. 13–15), stepped by
+    :func:`twin.kernels.odometry_step`."""
 
-    __slots__ = (
-        "_count_left",
-        "_count_right",
-        "_metres_per_count",
-        "_track_m",
-        "odometer_m",
-        "x",
-        "y",
-        "yaw",
-    )
+    __slots__ = ("_metres_per_count", "_s", "_track_m")
 
     def __init__(
         self, metres_per_count: float, track_m: float, x: float, y: float, yaw: float
     ) -> None:
         self._metres_per_count = metres_per_count
         self._track_m = track_m
-        self._count_left = 0
-        self._count_right = 0
-        self.x = x
-        self.y = y
-        self.yaw = yaw
-        self.odometer_m = 0.0
+        self._s = np.zeros(kernels.ODOMETRY_STATE)
+        self._s[kernels.ODOMETRY_X] = x
+        self._s[kernels.ODOMETRY_Y] = y
+        self._s[kernels.ODOMETRY_YAW] = yaw
 
     def update(self, count_left: int, count_right: int) -> tuple[float, float]:
         """Take the encoders' counts now; the travel d and heading change Δyaw since the last."""
-        d_left = (count_left - self._count_left) * self._metres_per_count
-        d_right = (count_right - self._count_right) * self._metres_per_count
-        self._count_left = count_left
-        self._count_right = count_right
-        ds, dyaw = odometry_increments(d_left, d_right, self._track_m)
-        self.x, self.y, self.yaw = dead_reckoning_step(self.x, self.y, self.yaw, ds, dyaw)
-        self.odometer_m += abs(ds)
-        return ds, dyaw
+        return kernels.odometry_step(
+            self._s, count_left, count_right, self._metres_per_count, self._track_m
+        )
+
+    @property
+    def x(self) -> float:
+        """The dead-reckoned position, m."""
+        return self._s.item(kernels.ODOMETRY_X)
+
+    @property
+    def y(self) -> float:
+        return self._s.item(kernels.ODOMETRY_Y)
+
+    @property
+    def yaw(self) -> float:
+        """The dead-reckoned heading, unwrapped, rad."""
+        return self._s.item(kernels.ODOMETRY_YAW)
+
+    @property
+    def odometer_m(self) -> float:
+        """The distance covered, |d| summed, m."""
+        return self._s.item(kernels.ODOMETRY_ODOMETER)
