@@ -89,6 +89,15 @@ def _jitable(function: _Function) -> _Function:
     return cast(_Function, register_jitable(function))
 
 
+def _uncounted(function: _Function) -> _Function:
+    """:func:`_compiled`, without numba's reference counting of arrays (``_nrt=False``): for
+    functions that allocate nothing. The base step passes its arrays through the branches of
+    the functions inlined into it, where numba's pass that pairs up and drops the counting
+    cannot reach (numba issue #2350); the counting, atomic operations at every step, was four
+    fifths of :func:`drive_steps`' time. What such a function calls is compiled the same way."""
+    return cast(_Function, njit(cache=True, _nrt=False)(function))
+
+
 def _inlined(function: _Function) -> _Function:
     """:func:`_compiled`, and inlined by numba into the compiled functions that call it: the
     parts of the base step, so that :func:`drive_steps` is one loop with no calls but to the
@@ -309,7 +318,7 @@ def pid_update(
     return pid_step(x, xo, c, co, setpoint - measurement)
 
 
-@_compiled
+@_uncounted
 def fuzzy_tune(
     c: FloatArray, co: int, tables: FloatArray, e: float, ec: float
 ) -> tuple[float, float, float]:
@@ -357,54 +366,70 @@ def fuzzy_tune(
     )
 
 
-@_compiled
+@_uncounted
 def _fuzzy_tie(
     c: FloatArray, co: int, tables: FloatArray, i: int, f: float, j: int, g: float
 ) -> tuple[float, float, float]:
     """The general case (rare: an input exactly midway between two peaks): fire the four
     rules, take each output label's strength as the max over its rules, and return the mean of
     maximum, the centroid of the union of the plateaus of the labels at the top strength."""
-    n = c[co + TUNER_N]
-    h = c[co + TUNER_H]
     cells = (7 * i + j, 7 * i + j + 1, 7 * i + 7 + j, 7 * i + 7 + j + 1)
     weights = (min(1.0 - f, 1.0 - g), min(1.0 - f, g), min(f, 1.0 - g), min(f, g))
     top = max(max(weights[0], weights[1]), max(weights[2], weights[3]))
+    return (
+        _mean_of_maximum(c, co, tables, cells, weights, top, 0),
+        _mean_of_maximum(c, co, tables, cells, weights, top, 1),
+        _mean_of_maximum(c, co, tables, cells, weights, top, 2),
+    )
+
+
+@_uncounted
+def _mean_of_maximum(
+    c: FloatArray,
+    co: int,
+    tables: FloatArray,
+    cells: tuple[int, int, int, int],
+    weights: tuple[float, float, float, float],
+    top: float,
+    output: int,
+) -> float:
+    """One output of :func:`_fuzzy_tie`: the plateaus of its labels chosen by the rules at
+    the top strength, in label order, merged where they overlap; the centroid of their union
+    (the mean of their left ends if all are points), scaled."""
+    n = c[co + TUNER_N]
+    h = c[co + TUNER_H]
     half = h * (1.0 - top)
-    result = [0.0, 0.0, 0.0]
-    lows = [0.0, 0.0, 0.0, 0.0]
-    highs = [0.0, 0.0, 0.0, 0.0]
-    for output in range(3):
-        chosen = 0
-        for rule in range(4):
-            if weights[rule] == top:
-                chosen |= 1 << int(tables[TABLE_LABELS + output, cells[rule]])
-        # The plateaus of the chosen labels, in label order, merged where they overlap.
-        merged = 0
-        for label in range(7):
-            if not chosen & (1 << label):
-                continue
-            lo = max(-n + label * h - half, -n)
-            hi = min(-n + label * h + half, n)
-            if merged > 0 and lo <= highs[merged - 1]:
-                highs[merged - 1] = max(highs[merged - 1], hi)
-            else:
-                lows[merged] = lo
-                highs[merged] = hi
-                merged += 1
-        length = 0.0
-        for k in range(merged):
-            length += highs[k] - lows[k]
-        centre = 0.0
-        if length > 0.0:
-            for k in range(merged):
-                centre += (highs[k] * highs[k] - lows[k] * lows[k]) * 0.5
-            centre /= length
-        else:
-            for k in range(merged):
-                centre += lows[k]
-            centre /= merged
-        result[output] = centre * c[co + TUNER_SCALE_P + output]
-    return result[0], result[1], result[2]
+    chosen = 0
+    for rule in range(4):
+        if weights[rule] == top:
+            chosen |= 1 << int(tables[TABLE_LABELS + output, cells[rule]])
+    # Each merged plateau is summed once the next one starts clear of it, and the last at
+    # the end: in label order, as a list of them would be.
+    length = 0.0
+    area = 0.0
+    lows = 0.0
+    merged = 0
+    open_lo = open_hi = 0.0
+    for label in range(7):
+        if not chosen & (1 << label):
+            continue
+        lo = max(-n + label * h - half, -n)
+        hi = min(-n + label * h + half, n)
+        if merged > 0 and lo <= open_hi:
+            open_hi = max(open_hi, hi)
+            continue
+        if merged > 0:
+            length += open_hi - open_lo
+            area += (open_hi * open_hi - open_lo * open_lo) * 0.5
+            lows += open_lo
+        open_lo = lo
+        open_hi = hi
+        merged += 1
+    length += open_hi - open_lo
+    area += (open_hi * open_hi - open_lo * open_lo) * 0.5
+    lows += open_lo
+    centre = area / length if length > 0.0 else lows / merged
+    return centre * c[co + TUNER_SCALE_P + output]
 
 
 @_inlined
@@ -639,7 +664,7 @@ DRIVE_P_LEFT, DRIVE_P_RIGHT, DRIVE_P_TRUTH = 0, WHEEL_PARAMS, 2 * WHEEL_PARAMS
 DRIVE_PARAMS = DRIVE_P_TRUTH + TRUTH_PARAMS
 
 
-@_compiled
+@_uncounted
 def drive_steps(
     steps: int,
     state: FloatArray,
