@@ -90,11 +90,13 @@ def _jitable(function: _Function) -> _Function:
 
 
 def _uncounted(function: _Function) -> _Function:
-    """:func:`_compiled`, without numba's reference counting of arrays (``_nrt=False``): for
-    functions that allocate nothing. The base step passes its arrays through the branches of
-    the functions inlined into it, where numba's pass that pairs up and drops the counting
-    cannot reach (numba issue #2350); the counting, atomic operations at every step, was four
-    fifths of :func:`drive_steps`' time. What such a function calls is compiled the same way."""
+    """:func:`_compiled`, without numba's reference counting of arrays (``_nrt=False``), for
+    functions that allocate nothing. With the counting, numba wraps every array a Python call
+    passes in a counted record of its own (about 0.1 µs each), and counts the references the
+    base step passes through the branches of the functions inlined into it, where its pass that
+    pairs up and drops the counting cannot reach (numba issue #2350): atomic operations at
+    every step, four fifths of :func:`drive_steps`' time. A compiled function called by such
+    a function is compiled the same way."""
     return cast(_Function, njit(cache=True, _nrt=False)(function))
 
 
@@ -604,7 +606,7 @@ ODOMETRY_COUNT_LEFT, ODOMETRY_COUNT_RIGHT = 4, 5
 ODOMETRY_STATE = 6
 
 
-@_compiled
+@_uncounted
 def odometry_step(
     s: FloatArray, count_left: int, count_right: int, metres_per_count: float, track_m: float
 ) -> tuple[float, float]:
