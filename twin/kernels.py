@@ -712,7 +712,7 @@ SEGMENT_AX, SEGMENT_AY, SEGMENT_DX, SEGMENT_DY, SEGMENT_LENGTH, SEGMENT_INV_LENG
 SEGMENT_ROWS = 6
 
 
-@_compiled
+@_uncounted
 def _bisect_right(values: FloatArray, x: float) -> int:
     """Python's ``bisect.bisect_right`` on a sorted array."""
     lo = 0
@@ -726,7 +726,7 @@ def _bisect_right(values: FloatArray, x: float) -> int:
     return lo
 
 
-@_compiled
+@_uncounted
 def _bisect_left(values: FloatArray, x: float) -> int:
     """Python's ``bisect.bisect_left`` on a sorted array."""
     lo = 0
@@ -740,7 +740,7 @@ def _bisect_left(values: FloatArray, x: float) -> int:
     return lo
 
 
-@_compiled
+@_uncounted
 def lap_and_station(
     s_unwrapped: float, length: float, stations: FloatArray, snap: float
 ) -> tuple[float, float]:
@@ -762,7 +762,7 @@ def lap_and_station(
     return base, s
 
 
-@_compiled
+@_uncounted
 def _search_range(
     x: float,
     y: float,
@@ -813,7 +813,7 @@ def _search_range(
     return stations[best_i] + along + base, best_d2, best_i, along
 
 
-@_compiled
+@_uncounted
 def path_search(
     x: float,
     y: float,
@@ -849,7 +849,7 @@ def path_search(
     return first if first[1] <= second[1] else second
 
 
-@_compiled
+@_uncounted
 def path_nearest(
     x: float, y: float, segments: FloatArray, stations: FloatArray
 ) -> tuple[float, float, int, float]:
@@ -857,7 +857,7 @@ def path_nearest(
     return _search_range(x, y, 0.0, stations[stations.size - 1], 0.0, segments, stations)
 
 
-@_compiled
+@_uncounted
 def _point_fields(
     x: float,
     y: float,
@@ -884,7 +884,7 @@ def _point_fields(
     return s, nx, ny, -dist if cross < 0.0 else dist, i
 
 
-@_compiled
+@_uncounted
 def _hinted_search(
     x: float,
     y: float,
@@ -901,7 +901,7 @@ def _hinted_search(
     return path_search(x, y, hint - window, hint + window, closed, length, segments, stations, snap)
 
 
-@_compiled
+@_uncounted
 def path_point(
     x: float,
     y: float,
@@ -923,7 +923,7 @@ def path_point(
     return _point_fields(x, y, found, closed, length, segments)
 
 
-@_compiled
+@_uncounted
 def path_reference(
     x: float,
     y: float,
@@ -1083,7 +1083,7 @@ def covariance_step(
             P[i, j] = R[i, j] + Q[i, j]
 
 
-@_compiled
+@_uncounted
 def across_variance(P: FloatArray, yaw: float, lever: float) -> float:
     """H·P·Hᵀ of a reading across the heading ``yaw`` at ``lever`` ahead of the axle, for the
     fix filter's five states, H = [−sin ψ, cos ψ, a, 0, 0]
@@ -1113,7 +1113,7 @@ FIX_Q_ALONG, FIX_Q_ACROSS, FIX_Q_HEADING, FIX_Q_BIAS = range(4)
 FIX_PARAMS = 4
 
 
-@_compiled
+@_uncounted
 def fix_step(
     a: FloatArray, q: FloatArray, distance: float, dt: float, gyro_turn: float, yaw: float
 ) -> None:
@@ -1186,7 +1186,7 @@ METRICS_MAX_CROSS_TRACK, METRICS_MAX_HEADING_ERROR = 5, 6
 METRICS_STATE = 7
 
 
-@_compiled
+@_uncounted
 def metrics_add(
     m: FloatArray,
     dx: float,
