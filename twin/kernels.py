@@ -1,30 +1,34 @@
 """The arithmetic of the twin's hot loops, compiled: the base step (the wheels' speed loops,
-motors, gearboxes and encoders, and the true motion of the vehicle they drive), the nearest
-point of a path (and, on it, the path follower's reference and the metrics' reference point),
-the metrics' running figures, and the fix filter's steps, covariance step and variance across
-the heading.
+motors, gearboxes and encoders, and the true motion of the vehicle they drive), the wheel
+odometry and its dead reckoning, the nearest point of a path (and, on it, the path follower's
+reference and the metrics' reference point), the metrics' running figures, and the fix filter's
+steps, covariance step and variance across the heading.
 
 These functions are the only implementation of what they compute; the classes that model each
 part (:class:`~twin.motor.DcMotor`, :class:`~twin.motor.Backlash`,
 :class:`~twin.sensors.Encoder`, :class:`~twin.control.IncrementalPid`,
 :class:`~twin.control.FuzzyPid`, :class:`~twin.control.FuzzyTuner`,
-:class:`~twin.drive.WheelDrive`, :class:`~twin.vehicle.VehicleTruth`, :class:`~twin.paths.Path`,
+:class:`~twin.drive.WheelDrive`, :class:`~twin.vehicle.VehicleTruth`,
+:class:`~twin.odometry.WheelOdometry`, :class:`~twin.paths.Path`,
 :class:`~twin.guidance.PathFollower`, :class:`~twin.metrics.PathReference`,
-:class:`~twin.metrics.MetricsAccumulator`, :class:`~twin.fix_filter.FixFilter`) keep their state and their constants in small arrays, laid
-out as below, and call them; a function takes each array with the offset of its part's block in
-it (0 for a part's own array, the block's place in a wheel's). The equations are written out,
-with their sources, in those modules' docstrings; each function here names its model.
+:class:`~twin.metrics.MetricsAccumulator`, :class:`~twin.fix_filter.FixFilter`) keep their
+state and their constants in small arrays, laid out as below, and call them; a function takes
+each array with the offset of its part's block in it (0 for a part's own array, the block's
+place in a wheel's). The equations are written out, with their sources, in those modules'
+docstrings; each function here names its model.
 
 :func:`drive_steps` runs many base steps of both wheels and the vehicle in one call, which is
 what makes the base step cheap: a 1 ms step of Python calls costs microseconds, the same step
-compiled a few hundred nanoseconds. The functions are compiled with numba on first use (and
+compiled some tens of nanoseconds. The functions are compiled with numba on first use (and
 cached beside this module, or in ``NUMBA_CACHE_DIR``) in IEEE arithmetic, with no fast-math, so
 they give the same bits as the same expressions evaluated by Python; ``math.sin``,
 ``math.cos`` and ``math.sqrt`` call the same C library, and so does ``math.remainder``, which
-numba lacks and this module provides (:func:`_remainder_overload`). The one fused multiply-add is the fix
-filter's, which sums its matrix products as the BLAS behind numpy does (:func:`_product`).
-Keeping every compiled function in this one module keeps numba's cache, which is kept per
-source file, from holding one compiled against an older version of another.
+numba lacks and this module provides (:func:`_remainder_overload`). The one fused multiply-add
+is the fix filter's, which sums its matrix products as the BLAS behind numpy does
+(:func:`_product`). Functions that allocate nothing are compiled without numba's reference
+counting (:func:`_uncounted`). Keeping every compiled function in this one module keeps numba's
+cache, which is kept per source file, from holding one compiled against an older version of
+another.
 """
 
 import math
@@ -96,8 +100,9 @@ def _uncounted(function: _Function) -> _Function:
     base step passes through the branches of the functions inlined into it, where its pass that
     pairs up and drops the counting cannot reach (numba issue #2350): atomic operations at
     every step, four fifths of :func:`drive_steps`' time. A compiled function called by such
-    a function is compiled the same way."""
-    return cast(_Function, njit(cache=True, _nrt=False)(function))
+    a function is compiled the same way. ``_nrt`` is one of numba's own options, long-standing
+    but left out of its published signature."""
+    return cast(_Function, njit(cache=True, _nrt=False)(function))  # type: ignore[call-overload]
 
 
 def _inlined(function: _Function) -> _Function:
