@@ -76,12 +76,13 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from twin import kernels
-from twin.frames import wrap_angle
 from twin.frozen import FrozenModel
 from twin.paths import Path
 from twin.records import slot_init
 
 Mode = Literal["drive", "pivot", "finished", "halt", "sweep"]
+#: The modes by their codes in the compiled law (twin.kernels.MODE_DRIVE …).
+_MODES: tuple[Mode, ...] = ("drive", "pivot", "finished", "halt", "sweep")
 
 #: Station tolerance when stepping from one stop to the next, m.
 _S_EPS = 1e-9
@@ -389,7 +390,6 @@ class PathFollower:
         self.config = config
         self.path = path
         self.track_width_m = float(track_width_m)
-        self._half_track = 0.5 * self.track_width_m
         self._precompute()
         self.reset(start_s_m)
 
@@ -444,7 +444,7 @@ class PathFollower:
         zones[kernels.ZONE_PHI_END] = phi_end
         self._zones = zones
         self._search_arrays = path.search_arrays
-        self._seg_s: list[float] = path.s.tolist()
+        seg_s: list[float] = path.s.tolist()
 
         # Speed caps, piecewise constant: over each rounded vertex (split between the end of
         # one segment and the start of the next) and cruise on the rest of each segment.
@@ -482,7 +482,7 @@ class PathFollower:
         bounds: list[float] = []
         caps: list[float] = []
         for j in range(m):
-            s0 = self._seg_s[j]
+            s0 = seg_s[j]
             lj = lengths[j]
             bounds += [s0, s0 + r_start[j], s0 + lj - r_end[j]]
             caps += [vertex_cap[j], cruise, vertex_cap[(j + 1) % n]]
@@ -495,78 +495,121 @@ class PathFollower:
         cap_at = np.minimum(np.concatenate((c[:1], c)), np.concatenate((c, c[-1:])))
         reach = cap_at**2 + 2.0 * a_plan * b
         v2 = np.minimum.accumulate(reach[::-1])[::-1] - 2.0 * a_plan * b
-        self._prof_b: list[float] = b.tolist()
-        self._prof_c2: list[float] = (c**2).tolist()
-        self._prof_v2: list[float] = np.maximum(v2, 0.0).tolist()
-        self._a_plan = a_plan
+        # The profile as the compiled law takes it (twin.kernels.follower_law).
+        profile = np.zeros((kernels.PROFILE_ROWS, b.size))
+        profile[kernels.PROFILE_BOUND] = b
+        profile[kernels.PROFILE_CAP2, :-1] = c**2
+        profile[kernels.PROFILE_V2] = np.maximum(v2, 0.0)
+        self._profile = profile
+
+        p = np.zeros(kernels.FOLLOWER_PARAMS)
+        p[kernels.FOLLOWER_P_CRUISE] = cfg.cruise_speed_m_s
+        p[kernels.FOLLOWER_P_CREEP] = cfg.creep_speed_m_s
+        p[kernels.FOLLOWER_P_MAX_ACCEL] = cfg.max_accel_m_s2
+        p[kernels.FOLLOWER_P_MAX_DECEL] = cfg.max_decel_m_s2
+        p[kernels.FOLLOWER_P_MAX_YAW_RATE] = cfg.max_yaw_rate_rad_s
+        p[kernels.FOLLOWER_P_MAX_YAW_ACCEL] = cfg.max_yaw_accel_rad_s2
+        p[kernels.FOLLOWER_P_YAW_DECEL_FRACTION] = cfg.planned_yaw_decel_fraction
+        p[kernels.FOLLOWER_P_WHEEL_LAG] = cfg.wheel_lag_s
+        p[kernels.FOLLOWER_P_MAX_WHEEL] = cfg.max_wheel_speed_m_s
+        p[kernels.FOLLOWER_P_LOOKAHEAD_MIN] = cfg.lookahead_min_m
+        p[kernels.FOLLOWER_P_LOOKAHEAD_MAX] = cfg.lookahead_max_m
+        p[kernels.FOLLOWER_P_LOOKAHEAD_GAIN] = cfg.lookahead_gain_s
+        p[kernels.FOLLOWER_P_HEADING_GAIN] = cfg.heading_gain
+        p[kernels.FOLLOWER_P_STOP_TOLERANCE] = cfg.stop_tolerance_m
+        p[kernels.FOLLOWER_P_PIVOT_GAIN] = cfg.pivot_gain_1_s
+        p[kernels.FOLLOWER_P_PIVOT_HOLD_GAIN] = cfg.pivot_hold_gain_1_s
+        p[kernels.FOLLOWER_P_ALIGN_TOLERANCE] = cfg.align_tolerance_rad
+        p[kernels.FOLLOWER_P_PIVOT_THRESHOLD] = cfg.pivot_threshold_rad
+        p[kernels.FOLLOWER_P_SEARCH_MARGIN] = cfg.search_margin_m
+        p[kernels.FOLLOWER_P_ACQUIRE_WINDOW] = cfg.acquire_window_m
+        p[kernels.FOLLOWER_P_STALL_AFTER] = cfg.stall_after_s
+        p[kernels.FOLLOWER_P_STALL_DISTANCE] = cfg.stall_distance_m
+        p[kernels.FOLLOWER_P_HALF_TRACK] = 0.5 * self.track_width_m
+        p[kernels.FOLLOWER_P_A_PLAN] = cfg.planned_decel_fraction * cfg.max_decel_m_s2
+        closed_flag, length, segments, stations, snap = path.search_arrays
+        p[kernels.FOLLOWER_P_CLOSED] = 1.0 if closed_flag else 0.0
+        p[kernels.FOLLOWER_P_LENGTH] = length
+        p[kernels.FOLLOWER_P_SNAP] = snap
+        self._p = p
+        self._segments = segments
+        self._stations = stations
 
     def reset(self, start_s_m: float = 0.0) -> None:
         """Start again from station ``start_s_m``, at rest."""
-        path = self.path
-        start = path.wrap_s(float(start_s_m))
+        start = self.path.wrap_s(float(start_s_m))
         self._start_s = start
-        self._s = start
-        self._progress = start
-        self._s_clear = start
-        self._s_stop, self._stop_final = self._next_stop(start)
-        self._v = 0.0
-        self._omega = 0.0
-        self._mode: Mode = "drive"
-        self._first = True
-        self._hold: tuple[float, float] | None = None
-        self._halted = False
-        self._speed_cap = math.inf
-        self._sweep_s = math.inf
-        self._sweep_turns: list[float] = []
-        self._sweep_done = False
-        self._clock_s = 0.0
-        self._moved_at_s = 0.0
-        self._moved_progress = start
+        f = np.zeros(kernels.FOLLOWER_STATE)
+        f[kernels.FOLLOWER_S] = start
+        f[kernels.FOLLOWER_PROGRESS] = start
+        f[kernels.FOLLOWER_S_CLEAR] = start
+        s_stop, final = self._next_stop(start)
+        f[kernels.FOLLOWER_S_STOP] = s_stop
+        f[kernels.FOLLOWER_STOP_FINAL] = final
+        f[kernels.FOLLOWER_MODE] = kernels.MODE_DRIVE
+        f[kernels.FOLLOWER_FIRST] = 1.0
+        f[kernels.FOLLOWER_SPEED_CAP] = math.inf
+        f[kernels.FOLLOWER_SWEEP_S] = math.inf
+        f[kernels.FOLLOWER_MOVED_PROGRESS] = start
         # What the last command said beyond the state above (none yet: at rest).
-        self._stalled = False
-        self._cross_track = 0.0
-        self._lookahead_m = self.config.lookahead_min_m
-        self._heading_error = 0.0
-        self._wheels = (0.0, 0.0)
+        f[kernels.FOLLOWER_LOOKAHEAD] = self.config.lookahead_min_m
+        self._f = f
+        # Whether halt() or sweep() has been called since the last resume(): resume() is
+        # called at every guidance call of a run and has nothing to do then.
+        self._overridden = False
 
     # ------------------------------------------------------------------ overrides
 
     def halt(self) -> None:
         """Brake to a standstill and hold it (no turning either) until :meth:`resume`."""
-        self._halted = True
+        self._f[kernels.FOLLOWER_HALTED] = 1.0
+        self._overridden = True
 
     def resume(self) -> None:
         """Drive on normally after :meth:`halt` or :meth:`sweep` (aligning first, on the spot,
         if the heading is off)."""
-        if not (self._halted or self._sweep_turns or self._speed_cap < math.inf):
+        f = self._f
+        if not self._overridden:
             return
-        if self._mode in ("halt", "sweep"):
-            self._mode = "pivot"
-            self._hold = None
-        self._halted = False
-        self._speed_cap = math.inf
-        self._sweep_s = math.inf
-        self._sweep_turns = []
-        self._sweep_done = False
+        if not (
+            f[kernels.FOLLOWER_HALTED]
+            or f[kernels.FOLLOWER_SWEEP_LEFT]
+            or f[kernels.FOLLOWER_SPEED_CAP] < math.inf
+        ):
+            self._overridden = False
+            return
+        if f[kernels.FOLLOWER_MODE] in (kernels.MODE_HALT, kernels.MODE_SWEEP):
+            f[kernels.FOLLOWER_MODE] = kernels.MODE_PIVOT
+            f[kernels.FOLLOWER_HOLDING] = 0.0
+        f[kernels.FOLLOWER_HALTED] = 0.0
+        f[kernels.FOLLOWER_SPEED_CAP] = math.inf
+        f[kernels.FOLLOWER_SWEEP_S] = math.inf
+        f[kernels.FOLLOWER_SWEEP_LEFT] = 0.0
+        f[kernels.FOLLOWER_SWEEP_DONE] = 0.0
+        self._overridden = False
 
     def sweep(self, station_m: float, half_angle_rad: float, speed_m_s: float) -> None:
         """Creep at ``speed_m_s`` to the (unwrapped) station, stop there and turn on the spot
         to the path heading +θ, −θ and back; then drive on at that speed until :meth:`resume`."""
-        self._halted = False
-        self._speed_cap = speed_m_s
-        self._sweep_s = station_m
-        self._sweep_turns = [half_angle_rad, -half_angle_rad, 0.0]
-        self._sweep_done = False
+        f = self._f
+        f[kernels.FOLLOWER_HALTED] = 0.0
+        f[kernels.FOLLOWER_SPEED_CAP] = speed_m_s
+        f[kernels.FOLLOWER_SWEEP_S] = station_m
+        targets = kernels.FOLLOWER_SWEEP_TARGETS
+        f[targets : targets + kernels.SWEEP_TURNS] = (half_angle_rad, -half_angle_rad, 0.0)
+        f[kernels.FOLLOWER_SWEEP_LEFT] = kernels.SWEEP_TURNS
+        f[kernels.FOLLOWER_SWEEP_DONE] = 0.0
+        self._overridden = True
 
     @property
     def sweep_done(self) -> bool:
         """The turns of the last :meth:`sweep` are over."""
-        return self._sweep_done
+        return self._f.item(kernels.FOLLOWER_SWEEP_DONE) != 0.0
 
     @property
     def station_m(self) -> float:
         """The unwrapped station of the reference point now, m."""
-        return self._s
+        return self._f.item(kernels.FOLLOWER_S)
 
     def _next_stop(self, after: float) -> tuple[float, bool]:
         """The first stop beyond station ``after`` (unwrapped) and whether it ends the run."""
@@ -590,23 +633,38 @@ class PathFollower:
 
     @property
     def mode(self) -> Mode:
-        """What the follower is doing: "drive", "pivot" or "finished"."""
-        return self._mode
+        """What the follower is doing: "drive", "pivot", "finished", "halt" or "sweep"."""
+        return _MODES[int(self._f[kernels.FOLLOWER_MODE])]
 
     @property
     def progress_m(self) -> float:
         """Distance along the path since the start (unwrapped on a closed path), m."""
-        return self._progress
+        return self._f.item(kernels.FOLLOWER_PROGRESS)
 
     @property
     def laps_done(self) -> int:
         """Whole laps of a closed path driven since station 0."""
-        return int(self._progress // self.path.length)
+        return int(self.progress_m // self.path.length)
 
     @property
     def finished(self) -> bool:
         """Stopped at the end of the run."""
-        return self._mode == "finished" and self._v == 0.0 and self._omega == 0.0
+        return self._f.item(kernels.FOLLOWER_FINISHED) != 0.0
+
+    @property
+    def v_m_s(self) -> float:
+        """The forward speed commanded last, m/s."""
+        return self._f.item(kernels.FOLLOWER_V)
+
+    @property
+    def omega_rad_s(self) -> float:
+        """The yaw rate commanded last, rad/s."""
+        return self._f.item(kernels.FOLLOWER_OMEGA)
+
+    @property
+    def stalled(self) -> bool:
+        """No progress for ``stall_after_s`` while not finished, at the last command."""
+        return self._f.item(kernels.FOLLOWER_STALLED) != 0.0
 
     # ------------------------------------------------------------------ the law
 
@@ -620,21 +678,6 @@ class PathFollower:
             float(x), float(y), lo, hi, closed, length, segments, stations, snap, self._zones
         )
 
-    def _profile_speed(self, s_u: float) -> float:
-        path = self.path
-        s = s_u % path.length if path.closed else s_u
-        b = self._prof_b
-        k = bisect.bisect_right(b, s) - 1
-        if k < 0:
-            k = 0
-        elif k > len(self._prof_c2) - 1:
-            k = len(self._prof_c2) - 1
-        v2 = self._prof_v2[k + 1] + 2.0 * self._a_plan * (b[k + 1] - s)
-        c2 = self._prof_c2[k]
-        if c2 < v2:
-            return math.sqrt(c2)
-        return math.sqrt(0.0 if v2 < 0.0 else v2)
-
     def command(self, x: float, y: float, yaw: float, dt_s: float | None = None) -> GuidanceCommand:
         """The command for the (estimated) pose x, y (m), yaw (rad); advances the progress."""
         self.steer(x, y, yaw, dt_s)
@@ -644,320 +687,65 @@ class PathFollower:
         self, x: float, y: float, yaw: float, dt_s: float | None = None
     ) -> tuple[float, float]:
         """:meth:`command`'s wheel ground speeds (left, right), m/s; the rest of the command
-        is kept for :meth:`last_command` (built only when asked)."""
-        cfg = self.config
-        dt = cfg.period_s if dt_s is None else dt_s
-        v_prev = self._v
-        w_prev = self._omega
-        mode, s_u, e, psi_r, kappa = self._reference_point(x, y, v_prev, dt)
-        # The look-ahead ℓ = clamp(ℓ_min + g·v, ℓ_min, ℓ_max), m.
-        ell_min = cfg.lookahead_min_m
-        ell_max = cfg.lookahead_max_m
-        ell = ell_min + cfg.lookahead_gain_s * v_prev
-        if ell > ell_max:
-            ell = ell_max
-        elif ell < ell_min:
-            ell = ell_min
-        epsi = wrap_angle(yaw - psi_r)
-        dpsi = wrap_angle(psi_r - math.atan2(e, ell) - yaw)
-        # Turns on the spot aim with the longest look-ahead: the aim is then insensitive to
-        # millimetres of offset, and once aligned the driving law never asks for another turn.
-        dpsi_spot = wrap_angle(psi_r - math.atan2(e, ell_max) - yaw)
-        mode = self._next_mode(mode, dpsi_spot, v_prev, w_prev)
-        if mode == "sweep":
-            dpsi_spot = self._sweep_turn(psi_r, yaw, v_prev, w_prev)
-            mode = "sweep" if self._sweep_turns else "pivot"
-        if self._halted and mode != "finished":
-            mode = "halt"
-        turning = mode == "pivot" or mode == "sweep"
-        v_t = self._speed_target(mode, s_u, x, y, yaw, dpsi, v_prev, dt)
-        # The speed within |Δv| ≤ a·T of the last (a bound taken only when strictly past it, as
-        # min and max do), and not backwards but to hold a pivot.
-        v = v_t
-        v_low = v_prev - cfg.max_decel_m_s2 * dt
-        if v_low > v:
-            v = v_low
-        v_high = v_prev + cfg.max_accel_m_s2 * dt
-        if v_high < v:
-            v = v_high
-        if v < 0.0 and not turning:
-            v = 0.0
-        w_t = self._yaw_rate_target(mode, v, e, kappa, epsi, dpsi, dpsi_spot, ell, w_prev)
-        # The yaw rate within |Δω| ≤ α·T of the last and |ω| ≤ ω_max.
-        da = cfg.max_yaw_accel_rad_s2 * dt
-        w = w_t
-        w_low = w_prev - da
-        if w_low > w:
-            w = w_low
-        w_high = w_prev + da
-        if w_high < w:
-            w = w_high
-        w_max = cfg.max_yaw_rate_rad_s
-        if w > w_max:
-            w = w_max
-        elif w < -w_max:
-            w = -w_max
-        # v and ω scaled down together if a wheel, at |v| + |ω|·D/2, would exceed its limit.
-        half_track = self._half_track
-        wheel = abs(v) + abs(w) * half_track
-        limit = cfg.max_wheel_speed_m_s
-        if wheel > limit:
-            scale = limit / wheel
-            v *= scale
-            w *= scale
+        is kept for :meth:`last_command` (built only when asked).
 
-        self._v = v
-        self._omega = w
-        self._mode = mode
-        self._s = s_u
-        if s_u > self._progress:
-            self._progress = s_u
-        finished = mode == "finished" and v == 0.0 and w == 0.0
-        # The stall watch: under ``stall_distance_m`` of progress in the last
-        # ``stall_after_s``, unfinished.
-        self._clock_s += dt
-        if finished or self._progress - self._moved_progress >= cfg.stall_distance_m:
-            self._moved_progress = self._progress
-            self._moved_at_s = self._clock_s
-            self._stalled = False
-        else:
-            self._stalled = self._clock_s - self._moved_at_s >= cfg.stall_after_s
-        self._cross_track = e
-        self._lookahead_m = ell
-        self._heading_error = dpsi_spot if turning else dpsi
-        left = v - w * half_track
-        right = v + w * half_track
-        self._wheels = (left, right)
+        One compiled call (:func:`twin.kernels.follower_steer`) but where a corner is reached:
+        then the corner is cleared here and the law (:func:`twin.kernels.follower_law`) called
+        on the leg beyond it."""
+        dt = self.config.period_s if dt_s is None else dt_s
+        left, right, corner = kernels.follower_steer(
+            self._f,
+            self._p,
+            self._segments,
+            self._stations,
+            self._zones,
+            self._profile,
+            x,
+            y,
+            yaw,
+            dt,
+        )
+        if corner:
+            return self._turn_at_corner(x, y, yaw, dt)
         return left, right
+
+    def _turn_at_corner(self, x: float, y: float, yaw: float, dt: float) -> tuple[float, float]:
+        """Step past the corner reached: the next stop, the reference on the leg beyond the
+        corner, the vertex as the point to hold while turning on the spot, and the law's wheel
+        speeds for the turn that begins."""
+        f = self._f
+        s_clear = f.item(kernels.FOLLOWER_S_STOP)
+        window = f.item(kernels.FOLLOWER_WINDOW)
+        s_stop, final = self._next_stop(s_clear)
+        hi = min(s_stop, s_clear + window)
+        s_u, e, psi_r, kappa = self._reference(x, y, s_clear, hi)
+        hold_x, hold_y = self.path.point_at(s_clear)
+        f[kernels.FOLLOWER_S_CLEAR] = s_clear
+        f[kernels.FOLLOWER_S_STOP] = s_stop
+        f[kernels.FOLLOWER_STOP_FINAL] = final
+        f[kernels.FOLLOWER_HOLDING] = 1.0
+        f[kernels.FOLLOWER_HOLD_X] = hold_x
+        f[kernels.FOLLOWER_HOLD_Y] = hold_y
+        return kernels.follower_law(
+            f, self._p, self._profile, kernels.MODE_PIVOT, s_u, e, psi_r, kappa, x, y, yaw, dt
+        )
 
     def last_command(self) -> GuidanceCommand:
         """The command of the last :meth:`steer` (or :meth:`command`)."""
         path = self.path
-        s_u = self._s
-        left, right = self._wheels
+        state = self._f.tolist()
+        s_u = state[kernels.FOLLOWER_S]
         return GuidanceCommand(
-            v_m_s=self._v,
-            omega_rad_s=self._omega,
-            left_wheel_m_s=left,
-            right_wheel_m_s=right,
+            v_m_s=state[kernels.FOLLOWER_V],
+            omega_rad_s=state[kernels.FOLLOWER_OMEGA],
+            left_wheel_m_s=state[kernels.FOLLOWER_LEFT],
+            right_wheel_m_s=state[kernels.FOLLOWER_RIGHT],
             s_m=s_u % path.length if path.closed else s_u,
-            cross_track_m=self._cross_track,
-            progress_m=self._progress,
-            finished=self.finished,
-            heading_error_rad=self._heading_error,
-            lookahead_m=self._lookahead_m,
-            mode=self._mode,
-            stalled=self._stalled,
-        )
-
-    @property
-    def v_m_s(self) -> float:
-        """The forward speed commanded last, m/s."""
-        return self._v
-
-    @property
-    def omega_rad_s(self) -> float:
-        """The yaw rate commanded last, rad/s."""
-        return self._omega
-
-    @property
-    def stalled(self) -> bool:
-        """No progress for ``stall_after_s`` while not finished, at the last command."""
-        return self._stalled
-
-    def _sweep_turn(self, psi_r: float, yaw: float, v_prev: float, w_prev: float) -> float:
-        """The heading still to turn to the sweep's current target; the next target once
-        aligned and still, and the sweep done after the last."""
-        cfg = self.config
-        dpsi = wrap_angle(psi_r + self._sweep_turns[0] - yaw)
-        if (
-            abs(dpsi) < cfg.align_tolerance_rad
-            and abs(w_prev) <= 2.0 * cfg.pivot_gain_1_s * cfg.align_tolerance_rad
-            and abs(v_prev) <= cfg.creep_speed_m_s
-        ):
-            self._sweep_turns.pop(0)
-            if not self._sweep_turns:
-                self._sweep_done = True
-                return wrap_angle(psi_r - yaw)
-            dpsi = wrap_angle(psi_r + self._sweep_turns[0] - yaw)
-        return dpsi
-
-    def _reference_point(
-        self, x: float, y: float, v_prev: float, dt: float
-    ) -> tuple[Mode, float, float, float, float]:
-        """The mode, station, offset, reference heading and curvature for the pose.
-
-        The search runs from the last station over the distance three calls may travel (plus
-        a margin), never behind the last corner cleared nor beyond the next stop. A stop
-        reached (within ``stop_tolerance_m``, at creep speed at most) ends the run at the
-        last one, or clears the corner and starts the turn on the spot.
-        """
-        cfg = self.config
-        if self._first:
-            window = cfg.acquire_window_m
-        else:
-            window = cfg.search_margin_m + 3.0 * abs(v_prev) * dt
-        # max() and min() written out (the same picks, ties to the first): this runs at every
-        # call.
-        s_last = self._s
-        lo = s_last - window
-        if not lo > self._s_clear:
-            lo = self._s_clear
-        hi = s_last + window
-        if not hi < self._s_stop:
-            hi = self._s_stop
-        s_u, e, psi_r, kappa = self._reference(x, y, lo, hi)
-        mode = self._mode
-        if mode == "halt":
-            mode = "drive"
-        if (
-            mode == "drive"
-            and self._sweep_turns
-            and self._sweep_s - s_u <= cfg.stop_tolerance_m
-            and v_prev <= cfg.creep_speed_m_s
-        ):
-            mode = "sweep"
-            self._sweep_s = math.inf
-            self._hold = (x, y)
-        if (
-            mode == "drive"
-            and self._s_stop - s_u <= cfg.stop_tolerance_m
-            and v_prev <= cfg.creep_speed_m_s
-        ):
-            if self._stop_final:
-                mode = "finished"
-                s_u = self._s_stop
-            else:
-                s_u, e, psi_r, kappa = self._clear_corner(x, y, window)
-                mode = "pivot"
-        return mode, s_u, e, psi_r, kappa
-
-    def _clear_corner(self, x: float, y: float, window: float) -> tuple[float, float, float, float]:
-        """Step past the corner reached: the next stop, the reference on the leg beyond the
-        corner, and the vertex as the point to hold while turning on the spot."""
-        self._s_clear = self._s_stop
-        self._s_stop, self._stop_final = self._next_stop(self._s_clear)
-        hi = min(self._s_stop, self._s_clear + window)
-        reference = self._reference(x, y, self._s_clear, hi)
-        self._hold = self.path.point_at(self._s_clear)
-        return reference
-
-    def _next_mode(self, mode: Mode, dpsi_spot: float, v_prev: float, w_prev: float) -> Mode:
-        """Whether to turn on the spot: at the first call when misaligned, while driving when
-        the heading error exceeds ``pivot_threshold_rad``; a turn ends once aligned and still."""
-        cfg = self.config
-        if self._first:
-            self._first = False
-            if mode != "finished":
-                mode = "pivot" if abs(dpsi_spot) > cfg.align_tolerance_rad else "drive"
-                self._hold = None
-        elif mode == "sweep":
-            return mode
-        elif mode == "drive" and abs(dpsi_spot) > cfg.pivot_threshold_rad:
-            mode = "pivot"
-            self._hold = None  # held where the vehicle has slowed down
-        elif (
-            mode == "pivot"
-            and abs(dpsi_spot) < cfg.align_tolerance_rad
-            and abs(w_prev) <= 2.0 * cfg.pivot_gain_1_s * cfg.align_tolerance_rad
-            and abs(v_prev) <= cfg.creep_speed_m_s
-        ):
-            mode = "drive"
-        return mode
-
-    def _speed_target(
-        self,
-        mode: Mode,
-        s_u: float,
-        x: float,
-        y: float,
-        yaw: float,
-        dpsi: float,
-        v_prev: float,
-        dt: float,
-    ) -> float:
-        """The speed asked for before the rate limit, m/s: the driving speed, the pivot hold
-        once slowed to creep speed for a turn on the spot, or a stop."""
-        if mode == "drive":
-            v = self._driving_speed(s_u, dpsi, v_prev, dt)
-            cap = self._speed_cap
-            return cap if cap < v else v
-        if mode in ("pivot", "sweep") and v_prev <= self.config.creep_speed_m_s:
-            return self._pivot_hold_speed(x, y, yaw)
-        return 0.0
-
-    def _driving_speed(self, s_u: float, dpsi: float, v_prev: float, dt: float) -> float:
-        """The least of the cruise speed, the profile's cap and the braking curve to the next
-        stop, times cos Δψ (zero when facing away), m/s."""
-        cfg = self.config
-        v_t = cfg.cruise_speed_m_s
-        v_prof = self._profile_speed(s_u)
-        if v_prof < v_t:
-            v_t = v_prof
-        # Brake on the distance left once the wheel loop's lag has been driven out.
-        stop = self._s_stop if self._s_stop < self._sweep_s else self._sweep_s
-        d = stop - s_u - v_prev * cfg.wheel_lag_s
-        if d < math.inf:
-            d_left = 0.0 if d < 0.0 else d
-            v_brake = math.sqrt(2.0 * self._a_plan * d_left)
-            if v_brake < cfg.creep_speed_m_s:
-                v_brake = cfg.creep_speed_m_s
-            if v_brake * dt > d:
-                v_brake = d_left / dt
-            if v_brake < v_t:
-                v_t = v_brake
-        c = math.cos(dpsi)
-        return v_t * c if c > 0.0 else 0.0
-
-    def _pivot_hold_speed(self, x: float, y: float, yaw: float) -> float:
-        """While turning on the spot, v = k·(distance to the pivot point along the heading),
-        within ± the creep speed, m/s."""
-        cfg = self.config
-        # Hold the pivot point along the heading: unequal wheels would walk the vehicle
-        # off the vertex while it turns.
-        if self._hold is None:
-            self._hold = (x, y)
-        hx, hy = self._hold
-        along = (hx - x) * math.cos(yaw) + (hy - y) * math.sin(yaw)
-        creep = cfg.creep_speed_m_s
-        return min(max(cfg.pivot_hold_gain_1_s * along, -creep), creep)
-
-    def _yaw_rate_target(
-        self,
-        mode: Mode,
-        v: float,
-        e: float,
-        kappa: float,
-        epsi: float,
-        dpsi: float,
-        dpsi_spot: float,
-        ell: float,
-        w_prev: float,
-    ) -> float:
-        """The yaw rate asked for before the rate limit, rad/s.
-
-        Turning on the spot: braked along √(2·f_α·α·|Δψ′|) on the angle Δψ′ left after the
-        wheel loop's lag, within ω_max and k_p·|Δψ′|. Driving: the steering law (curvature
-        feed-forward, the offset's rate and the heading error). Finished: zero.
-        """
-        cfg = self.config
-        if mode in ("finished", "halt"):
-            return 0.0
-        if mode in ("pivot", "sweep") and abs(v) <= cfg.creep_speed_m_s:
-            # Likewise the heading still to turn once the lag has been driven out.
-            lead = dpsi_spot - w_prev * cfg.wheel_lag_s
-            mag = abs(lead)
-            w_t = min(
-                cfg.max_yaw_rate_rad_s,
-                math.sqrt(2.0 * cfg.planned_yaw_decel_fraction * cfg.max_yaw_accel_rad_s2 * mag),
-                cfg.pivot_gain_1_s * mag,
-            )
-            return -w_t if lead < 0.0 else w_t
-        denom = 1.0 - kappa * e
-        if denom < 0.5:
-            denom = 0.5
-        return v * (
-            kappa * math.cos(epsi) / denom
-            - ell / (ell * ell + e * e) * math.sin(epsi)
-            + cfg.heading_gain / ell * dpsi
+            cross_track_m=state[kernels.FOLLOWER_CROSS_TRACK],
+            progress_m=state[kernels.FOLLOWER_PROGRESS],
+            finished=state[kernels.FOLLOWER_FINISHED] != 0.0,
+            heading_error_rad=state[kernels.FOLLOWER_HEADING_ERROR],
+            lookahead_m=state[kernels.FOLLOWER_LOOKAHEAD],
+            mode=_MODES[int(state[kernels.FOLLOWER_MODE])],
+            stalled=state[kernels.FOLLOWER_STALLED] != 0.0,
         )

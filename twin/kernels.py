@@ -929,6 +929,471 @@ def guide_reference(
     return s_u, e, heading, kappa
 
 
+# -------------------------------------------------------------------------- path follower
+
+#: The path follower's modes (:data:`twin.guidance.Mode`), coded: "drive", "pivot",
+#: "finished", "halt", "sweep".
+MODE_DRIVE, MODE_PIVOT, MODE_FINISHED, MODE_HALT, MODE_SWEEP = range(5)
+
+#: Path follower (:class:`~twin.guidance.PathFollower`), state: the station of the reference
+#: point, the progress, the last corner cleared and the next stop (and whether it ends the
+#: run, 1), the last v and ω, the mode (coded as above), whether the next call is the first
+#: (1), the point held while turning on the spot (whether there is one, 1, and x, y), whether
+#: halted (1), the speed cap, the sweep's station, its turns still to make and whether they
+#: are done (1), the clock, when and at what progress the vehicle last moved on, whether
+#: stalled (1) and finished (1); what the last command said besides (offset, look-ahead,
+#: heading error, left and right wheel speeds); the last search window; the sweep's targets
+#: (relative to the path heading), in the order they are turned to.
+(
+    FOLLOWER_S,
+    FOLLOWER_PROGRESS,
+    FOLLOWER_S_CLEAR,
+    FOLLOWER_S_STOP,
+    FOLLOWER_STOP_FINAL,
+    FOLLOWER_V,
+    FOLLOWER_OMEGA,
+    FOLLOWER_MODE,
+    FOLLOWER_FIRST,
+    FOLLOWER_HOLDING,
+    FOLLOWER_HOLD_X,
+    FOLLOWER_HOLD_Y,
+    FOLLOWER_HALTED,
+    FOLLOWER_SPEED_CAP,
+    FOLLOWER_SWEEP_S,
+    FOLLOWER_SWEEP_LEFT,
+    FOLLOWER_SWEEP_DONE,
+    FOLLOWER_CLOCK,
+    FOLLOWER_MOVED_AT,
+    FOLLOWER_MOVED_PROGRESS,
+    FOLLOWER_STALLED,
+    FOLLOWER_FINISHED,
+    FOLLOWER_CROSS_TRACK,
+    FOLLOWER_LOOKAHEAD,
+    FOLLOWER_HEADING_ERROR,
+    FOLLOWER_LEFT,
+    FOLLOWER_RIGHT,
+    FOLLOWER_WINDOW,
+    FOLLOWER_SWEEP_TARGETS,
+) = range(29)
+SWEEP_TURNS = 3
+FOLLOWER_STATE = FOLLOWER_SWEEP_TARGETS + SWEEP_TURNS
+#: Its constants: :class:`~twin.guidance.GuidanceConfig`'s limits and gains, half the track,
+#: the planned deceleration, and the path's closed (1) or not, length and vertex snap.
+(
+    FOLLOWER_P_CRUISE,
+    FOLLOWER_P_CREEP,
+    FOLLOWER_P_MAX_ACCEL,
+    FOLLOWER_P_MAX_DECEL,
+    FOLLOWER_P_MAX_YAW_RATE,
+    FOLLOWER_P_MAX_YAW_ACCEL,
+    FOLLOWER_P_YAW_DECEL_FRACTION,
+    FOLLOWER_P_WHEEL_LAG,
+    FOLLOWER_P_MAX_WHEEL,
+    FOLLOWER_P_LOOKAHEAD_MIN,
+    FOLLOWER_P_LOOKAHEAD_MAX,
+    FOLLOWER_P_LOOKAHEAD_GAIN,
+    FOLLOWER_P_HEADING_GAIN,
+    FOLLOWER_P_STOP_TOLERANCE,
+    FOLLOWER_P_PIVOT_GAIN,
+    FOLLOWER_P_PIVOT_HOLD_GAIN,
+    FOLLOWER_P_ALIGN_TOLERANCE,
+    FOLLOWER_P_PIVOT_THRESHOLD,
+    FOLLOWER_P_SEARCH_MARGIN,
+    FOLLOWER_P_ACQUIRE_WINDOW,
+    FOLLOWER_P_STALL_AFTER,
+    FOLLOWER_P_STALL_DISTANCE,
+    FOLLOWER_P_HALF_TRACK,
+    FOLLOWER_P_A_PLAN,
+    FOLLOWER_P_CLOSED,
+    FOLLOWER_P_LENGTH,
+    FOLLOWER_P_SNAP,
+) = range(27)
+FOLLOWER_PARAMS = 27
+#: Its speed profile, rows: the breakpoints' stations, the squared cap from each breakpoint to
+#: the next (the last column unused), and the squared speed braked back to each breakpoint.
+PROFILE_BOUND, PROFILE_CAP2, PROFILE_V2 = range(3)
+PROFILE_ROWS = 3
+
+
+@_compiled
+def follower_steer(
+    f: FloatArray,
+    p: FloatArray,
+    segments: FloatArray,
+    stations: FloatArray,
+    zones: FloatArray,
+    profile: FloatArray,
+    x: float,
+    y: float,
+    yaw: float,
+    dt: float,
+) -> tuple[float, float, bool]:
+    """One call of the path follower (:meth:`twin.guidance.PathFollower.steer`): the reference
+    searched around the last station, the mode, and :func:`follower_law`'s wheel speeds
+    (left, right, False); or, where a corner is reached, nothing done but the window kept
+    (0, 0, True): the follower clears the corner and calls :func:`follower_law` itself."""
+    v_prev = f[FOLLOWER_V]
+    # The search runs from the last station over the distance three calls may travel (plus
+    # a margin), never behind the last corner cleared nor beyond the next stop; max() and
+    # min() written out (the same picks, ties to the first).
+    if f[FOLLOWER_FIRST] != 0.0:
+        window = p[FOLLOWER_P_ACQUIRE_WINDOW]
+    else:
+        window = p[FOLLOWER_P_SEARCH_MARGIN] + 3.0 * abs(v_prev) * dt
+    s_last = f[FOLLOWER_S]
+    lo = s_last - window
+    if not lo > f[FOLLOWER_S_CLEAR]:
+        lo = f[FOLLOWER_S_CLEAR]
+    hi = s_last + window
+    if not hi < f[FOLLOWER_S_STOP]:
+        hi = f[FOLLOWER_S_STOP]
+    s_u, e, psi_r, kappa = guide_reference(
+        x,
+        y,
+        lo,
+        hi,
+        p[FOLLOWER_P_CLOSED] != 0.0,
+        p[FOLLOWER_P_LENGTH],
+        segments,
+        stations,
+        p[FOLLOWER_P_SNAP],
+        zones,
+    )
+    mode = int(f[FOLLOWER_MODE])
+    if mode == MODE_HALT:
+        mode = MODE_DRIVE
+    tolerance = p[FOLLOWER_P_STOP_TOLERANCE]
+    creep = p[FOLLOWER_P_CREEP]
+    if (
+        mode == MODE_DRIVE
+        and f[FOLLOWER_SWEEP_LEFT] > 0.0
+        and f[FOLLOWER_SWEEP_S] - s_u <= tolerance
+        and v_prev <= creep
+    ):
+        mode = MODE_SWEEP
+        f[FOLLOWER_SWEEP_S] = math.inf
+        f[FOLLOWER_HOLDING] = 1.0
+        f[FOLLOWER_HOLD_X] = x
+        f[FOLLOWER_HOLD_Y] = y
+    if mode == MODE_DRIVE and f[FOLLOWER_S_STOP] - s_u <= tolerance and v_prev <= creep:
+        if f[FOLLOWER_STOP_FINAL] == 0.0:
+            f[FOLLOWER_WINDOW] = window
+            return 0.0, 0.0, True
+        mode = MODE_FINISHED
+        s_u = f[FOLLOWER_S_STOP]
+    left, right = follower_law(f, p, profile, mode, s_u, e, psi_r, kappa, x, y, yaw, dt)
+    return left, right, False
+
+
+@_compiled
+def follower_law(
+    f: FloatArray,
+    p: FloatArray,
+    profile: FloatArray,
+    mode: int,
+    s_u: float,
+    e: float,
+    psi_r: float,
+    kappa: float,
+    x: float,
+    y: float,
+    yaw: float,
+    dt: float,
+) -> tuple[float, float]:
+    """The path follower's steering law and limits for the reference (s_u, e, ψ_r, κ) in
+    ``mode`` (:mod:`twin.guidance`): the look-ahead, the turns on the spot and their end, the
+    speed and yaw-rate targets, rate limited and scaled to the wheels' limit; the state
+    advanced (the stall watch too), the wheel speeds (left, right)."""
+    v_prev = f[FOLLOWER_V]
+    w_prev = f[FOLLOWER_OMEGA]
+    # The look-ahead ℓ = clamp(ℓ_min + g·v, ℓ_min, ℓ_max), m.
+    ell_min = p[FOLLOWER_P_LOOKAHEAD_MIN]
+    ell_max = p[FOLLOWER_P_LOOKAHEAD_MAX]
+    ell = ell_min + p[FOLLOWER_P_LOOKAHEAD_GAIN] * v_prev
+    if ell > ell_max:
+        ell = ell_max
+    elif ell < ell_min:
+        ell = ell_min
+    epsi = _wrap_angle(yaw - psi_r)
+    dpsi = _wrap_angle(psi_r - math.atan2(e, ell) - yaw)
+    # Turns on the spot aim with the longest look-ahead: the aim is then insensitive to
+    # millimetres of offset, and once aligned the driving law never asks for another turn.
+    dpsi_spot = _wrap_angle(psi_r - math.atan2(e, ell_max) - yaw)
+    mode = _follower_next_mode(f, p, mode, dpsi_spot, v_prev, w_prev)
+    if mode == MODE_SWEEP:
+        dpsi_spot = _follower_sweep_turn(f, p, psi_r, yaw, v_prev, w_prev)
+        mode = MODE_SWEEP if f[FOLLOWER_SWEEP_LEFT] > 0.0 else MODE_PIVOT
+    if f[FOLLOWER_HALTED] != 0.0 and mode != MODE_FINISHED:
+        mode = MODE_HALT
+    turning = mode in (MODE_PIVOT, MODE_SWEEP)
+    v_t = _follower_speed_target(f, p, profile, mode, s_u, x, y, yaw, dpsi, v_prev, dt)
+    # The speed within |Δv| ≤ a·T of the last (a bound taken only when strictly past it, as
+    # min and max do), and not backwards but to hold a pivot.
+    v = v_t
+    v_low = v_prev - p[FOLLOWER_P_MAX_DECEL] * dt
+    if v_low > v:
+        v = v_low
+    v_high = v_prev + p[FOLLOWER_P_MAX_ACCEL] * dt
+    if v_high < v:
+        v = v_high
+    if v < 0.0 and not turning:
+        v = 0.0
+    w_t = _follower_yaw_rate_target(p, mode, v, e, kappa, epsi, dpsi, dpsi_spot, ell, w_prev)
+    # The yaw rate within |Δω| ≤ α·T of the last and |ω| ≤ ω_max.
+    da = p[FOLLOWER_P_MAX_YAW_ACCEL] * dt
+    w = w_t
+    w_low = w_prev - da
+    if w_low > w:
+        w = w_low
+    w_high = w_prev + da
+    if w_high < w:
+        w = w_high
+    w_max = p[FOLLOWER_P_MAX_YAW_RATE]
+    if w > w_max:
+        w = w_max
+    elif w < -w_max:
+        w = -w_max
+    # v and ω scaled down together if a wheel, at |v| + |ω|·D/2, would exceed its limit.
+    half_track = p[FOLLOWER_P_HALF_TRACK]
+    wheel = abs(v) + abs(w) * half_track
+    limit = p[FOLLOWER_P_MAX_WHEEL]
+    if wheel > limit:
+        scale = limit / wheel
+        v *= scale
+        w *= scale
+
+    f[FOLLOWER_V] = v
+    f[FOLLOWER_OMEGA] = w
+    f[FOLLOWER_MODE] = mode
+    f[FOLLOWER_S] = s_u
+    if s_u > f[FOLLOWER_PROGRESS]:
+        f[FOLLOWER_PROGRESS] = s_u
+    progress = f[FOLLOWER_PROGRESS]
+    finished = mode == MODE_FINISHED and v == 0.0 and w == 0.0
+    f[FOLLOWER_FINISHED] = 1.0 if finished else 0.0
+    # The stall watch: under ``stall_distance_m`` of progress in the last ``stall_after_s``,
+    # unfinished.
+    clock = f[FOLLOWER_CLOCK] + dt
+    f[FOLLOWER_CLOCK] = clock
+    if finished or progress - f[FOLLOWER_MOVED_PROGRESS] >= p[FOLLOWER_P_STALL_DISTANCE]:
+        f[FOLLOWER_MOVED_PROGRESS] = progress
+        f[FOLLOWER_MOVED_AT] = clock
+        f[FOLLOWER_STALLED] = 0.0
+    else:
+        stalled = clock - f[FOLLOWER_MOVED_AT] >= p[FOLLOWER_P_STALL_AFTER]
+        f[FOLLOWER_STALLED] = 1.0 if stalled else 0.0
+    f[FOLLOWER_CROSS_TRACK] = e
+    f[FOLLOWER_LOOKAHEAD] = ell
+    f[FOLLOWER_HEADING_ERROR] = dpsi_spot if turning else dpsi
+    left = v - w * half_track
+    right = v + w * half_track
+    f[FOLLOWER_LEFT] = left
+    f[FOLLOWER_RIGHT] = right
+    return left, right
+
+
+@_compiled
+def _follower_aligned(p: FloatArray, heading_error: float, v_prev: float, w_prev: float) -> bool:
+    """A turn on the spot is over: the heading error below ``align_tolerance_rad``, and the
+    vehicle still (ω within twice what the proportional law asks at the tolerance, v at creep
+    speed at most)."""
+    tolerance = p[FOLLOWER_P_ALIGN_TOLERANCE]
+    return (
+        abs(heading_error) < tolerance
+        and abs(w_prev) <= 2.0 * p[FOLLOWER_P_PIVOT_GAIN] * tolerance
+        and abs(v_prev) <= p[FOLLOWER_P_CREEP]
+    )
+
+
+@_compiled
+def _follower_next_mode(
+    f: FloatArray, p: FloatArray, mode: int, dpsi_spot: float, v_prev: float, w_prev: float
+) -> int:
+    """Whether to turn on the spot: at the first call when misaligned, while driving when the
+    heading error exceeds ``pivot_threshold_rad``; a turn ends once aligned and still."""
+    if f[FOLLOWER_FIRST] != 0.0:
+        f[FOLLOWER_FIRST] = 0.0
+        if mode != MODE_FINISHED:
+            mode = MODE_PIVOT if abs(dpsi_spot) > p[FOLLOWER_P_ALIGN_TOLERANCE] else MODE_DRIVE
+            f[FOLLOWER_HOLDING] = 0.0
+    elif mode == MODE_SWEEP:
+        return mode
+    elif mode == MODE_DRIVE and abs(dpsi_spot) > p[FOLLOWER_P_PIVOT_THRESHOLD]:
+        mode = MODE_PIVOT
+        f[FOLLOWER_HOLDING] = 0.0  # held where the vehicle has slowed down
+    elif mode == MODE_PIVOT and _follower_aligned(p, dpsi_spot, v_prev, w_prev):
+        mode = MODE_DRIVE
+    return mode
+
+
+@_compiled
+def _follower_sweep_turn(
+    f: FloatArray, p: FloatArray, psi_r: float, yaw: float, v_prev: float, w_prev: float
+) -> float:
+    """The heading still to turn to the sweep's current target; the next target once aligned
+    and still, and the sweep done after the last."""
+    left = int(f[FOLLOWER_SWEEP_LEFT])
+    target = f[FOLLOWER_SWEEP_TARGETS + SWEEP_TURNS - left]
+    dpsi = _wrap_angle(psi_r + target - yaw)
+    if _follower_aligned(p, dpsi, v_prev, w_prev):
+        left -= 1
+        f[FOLLOWER_SWEEP_LEFT] = left
+        if left == 0:
+            f[FOLLOWER_SWEEP_DONE] = 1.0
+            return _wrap_angle(psi_r - yaw)
+        target = f[FOLLOWER_SWEEP_TARGETS + SWEEP_TURNS - left]
+        dpsi = _wrap_angle(psi_r + target - yaw)
+    return dpsi
+
+
+@_compiled
+def _follower_speed_target(
+    f: FloatArray,
+    p: FloatArray,
+    profile: FloatArray,
+    mode: int,
+    s_u: float,
+    x: float,
+    y: float,
+    yaw: float,
+    dpsi: float,
+    v_prev: float,
+    dt: float,
+) -> float:
+    """The speed asked for before the rate limit, m/s: the driving speed, the pivot hold once
+    slowed to creep speed for a turn on the spot, or a stop."""
+    if mode == MODE_DRIVE:
+        v = _follower_driving_speed(f, p, profile, s_u, dpsi, v_prev, dt)
+        cap = f[FOLLOWER_SPEED_CAP]
+        return cap if cap < v else v
+    if mode in (MODE_PIVOT, MODE_SWEEP) and v_prev <= p[FOLLOWER_P_CREEP]:
+        return _follower_pivot_hold_speed(f, p, x, y, yaw)
+    return 0.0
+
+
+@_compiled
+def _follower_driving_speed(
+    f: FloatArray,
+    p: FloatArray,
+    profile: FloatArray,
+    s_u: float,
+    dpsi: float,
+    v_prev: float,
+    dt: float,
+) -> float:
+    """The least of the cruise speed, the profile's cap and the braking curve to the next
+    stop, times cos Δψ (zero when facing away), m/s."""
+    v_t = p[FOLLOWER_P_CRUISE]
+    v_prof = _follower_profile_speed(p, profile, s_u)
+    if v_prof < v_t:
+        v_t = v_prof
+    # Brake on the distance left once the wheel loop's lag has been driven out.
+    s_stop = f[FOLLOWER_S_STOP]
+    sweep_s = f[FOLLOWER_SWEEP_S]
+    stop = s_stop if s_stop < sweep_s else sweep_s
+    d = stop - s_u - v_prev * p[FOLLOWER_P_WHEEL_LAG]
+    if d < math.inf:
+        d_left = 0.0 if d < 0.0 else d
+        v_brake = math.sqrt(2.0 * p[FOLLOWER_P_A_PLAN] * d_left)
+        creep = p[FOLLOWER_P_CREEP]
+        if v_brake < creep:
+            v_brake = creep
+        if v_brake * dt > d:
+            v_brake = d_left / dt
+        if v_brake < v_t:
+            v_t = v_brake
+    c = math.cos(dpsi)
+    return v_t * c if c > 0.0 else 0.0
+
+
+@_compiled
+def _follower_profile_speed(p: FloatArray, profile: FloatArray, s_u: float) -> float:
+    """The speed profile's cap at the (unwrapped) station: the breakpoint's cap, or the speed
+    braked back from the next breakpoint, whichever is less, m/s."""
+    s = s_u % p[FOLLOWER_P_LENGTH] if p[FOLLOWER_P_CLOSED] != 0.0 else s_u
+    bounds = profile[PROFILE_BOUND]
+    k = _bisect_right(bounds, s) - 1
+    last = bounds.size - 2
+    if k < 0:
+        k = 0
+    elif k > last:
+        k = last
+    v2 = profile[PROFILE_V2, k + 1] + 2.0 * p[FOLLOWER_P_A_PLAN] * (bounds[k + 1] - s)
+    c2 = profile[PROFILE_CAP2, k]
+    if c2 < v2:
+        return math.sqrt(c2)
+    return math.sqrt(0.0 if v2 < 0.0 else v2)
+
+
+@_compiled
+def _follower_pivot_hold_speed(
+    f: FloatArray, p: FloatArray, x: float, y: float, yaw: float
+) -> float:
+    """While turning on the spot, v = k·(distance to the pivot point along the heading),
+    within ± the creep speed, m/s; the pivot point is where the turn began unless set."""
+    # Hold the pivot point along the heading: unequal wheels would walk the vehicle off the
+    # vertex while it turns.
+    if f[FOLLOWER_HOLDING] == 0.0:
+        f[FOLLOWER_HOLDING] = 1.0
+        f[FOLLOWER_HOLD_X] = x
+        f[FOLLOWER_HOLD_Y] = y
+    along = (f[FOLLOWER_HOLD_X] - x) * math.cos(yaw) + (f[FOLLOWER_HOLD_Y] - y) * math.sin(yaw)
+    creep = p[FOLLOWER_P_CREEP]
+    # min(max(k·along, −creep), creep) written out (the same picks).
+    v = p[FOLLOWER_P_PIVOT_HOLD_GAIN] * along
+    if -creep > v:
+        v = -creep
+    if creep < v:
+        v = creep
+    return v
+
+
+@_compiled
+def _follower_yaw_rate_target(
+    p: FloatArray,
+    mode: int,
+    v: float,
+    e: float,
+    kappa: float,
+    epsi: float,
+    dpsi: float,
+    dpsi_spot: float,
+    ell: float,
+    w_prev: float,
+) -> float:
+    """The yaw rate asked for before the rate limit, rad/s.
+
+    Turning on the spot: braked along √(2·f_α·α·|Δψ′|) on the angle Δψ′ left after the wheel
+    loop's lag, within ω_max and k_p·|Δψ′|. Driving: the steering law (curvature
+    feed-forward, the offset's rate and the heading error). Finished or halted: zero.
+    """
+    if mode in (MODE_FINISHED, MODE_HALT):
+        return 0.0
+    if mode in (MODE_PIVOT, MODE_SWEEP) and abs(v) <= p[FOLLOWER_P_CREEP]:
+        # Likewise the heading still to turn once the lag has been driven out.
+        lead = dpsi_spot - w_prev * p[FOLLOWER_P_WHEEL_LAG]
+        mag = abs(lead)
+        # min() of the three written out (the same pick: a later one only when strictly less).
+        w_t = p[FOLLOWER_P_MAX_YAW_RATE]
+        braked = math.sqrt(
+            2.0 * p[FOLLOWER_P_YAW_DECEL_FRACTION] * p[FOLLOWER_P_MAX_YAW_ACCEL] * mag
+        )
+        if braked < w_t:
+            w_t = braked
+        proportional = p[FOLLOWER_P_PIVOT_GAIN] * mag
+        if proportional < w_t:
+            w_t = proportional
+        return -w_t if lead < 0.0 else w_t
+    denom = 1.0 - kappa * e
+    if denom < 0.5:
+        denom = 0.5
+    return v * (
+        kappa * math.cos(epsi) / denom
+        - ell / (ell * ell + e * e) * math.sin(epsi)
+        + p[FOLLOWER_P_HEADING_GAIN] / ell * dpsi
+    )
+
+
 # ----------------------------------------------------------------------------- fix filter
 
 
