@@ -376,6 +376,9 @@ class PathFollower:
         path: the path to follow; the vehicle starts at station ``start_s_m``.
         track_width_m: distance D between the drive wheels, m.
         start_s_m: station the run starts from (progress starts there), m.
+
+    Its state and constants are kept in arrays laid out in :mod:`twin.kernels`
+    (``FOLLOWER_*``), which :func:`~twin.kernels.follower_steer` advances.
     """
 
     def __init__(
@@ -443,7 +446,6 @@ class PathFollower:
         zones[kernels.ZONE_R_END] = r_end
         zones[kernels.ZONE_PHI_END] = phi_end
         self._zones = zones
-        self._search_arrays = path.search_arrays
         seg_s: list[float] = path.s.tolist()
 
         # Speed caps, piecewise constant: over each rounded vertex (split between the end of
@@ -495,7 +497,7 @@ class PathFollower:
         cap_at = np.minimum(np.concatenate((c[:1], c)), np.concatenate((c, c[-1:])))
         reach = cap_at**2 + 2.0 * a_plan * b
         v2 = np.minimum.accumulate(reach[::-1])[::-1] - 2.0 * a_plan * b
-        # The profile as the compiled law takes it (twin.kernels.follower_law).
+        # The profile as the compiled law takes it (twin.kernels.follower_steer).
         profile = np.zeros((kernels.PROFILE_ROWS, b.size))
         profile[kernels.PROFILE_BOUND] = b
         profile[kernels.PROFILE_CAP2, :-1] = c**2
@@ -568,9 +570,9 @@ class PathFollower:
     def resume(self) -> None:
         """Drive on normally after :meth:`halt` or :meth:`sweep` (aligning first, on the spot,
         if the heading is off)."""
-        f = self._f
         if not self._overridden:
             return
+        f = self._f
         if not (
             f[kernels.FOLLOWER_HALTED]
             or f[kernels.FOLLOWER_SWEEP_LEFT]
@@ -668,16 +670,6 @@ class PathFollower:
 
     # ------------------------------------------------------------------ the law
 
-    def _reference(
-        self, x: float, y: float, lo: float, hi: float
-    ) -> tuple[float, float, float, float]:
-        """Station, signed offset, reference heading and curvature for the pose, in [lo, hi]
-        (:func:`twin.kernels.guide_reference`)."""
-        closed, length, segments, stations, snap = self._search_arrays
-        return kernels.guide_reference(
-            float(x), float(y), lo, hi, closed, length, segments, stations, snap, self._zones
-        )
-
     def command(self, x: float, y: float, yaw: float, dt_s: float | None = None) -> GuidanceCommand:
         """The command for the (estimated) pose x, y (m), yaw (rad); advances the progress."""
         self.steer(x, y, yaw, dt_s)
@@ -689,36 +681,32 @@ class PathFollower:
         """:meth:`command`'s wheel ground speeds (left, right), m/s; the rest of the command
         is kept for :meth:`last_command` (built only when asked).
 
-        One compiled call (:func:`twin.kernels.follower_steer`) but where a corner is reached:
-        then the corner is cleared here and the law (:func:`twin.kernels.follower_law`) called
-        on the leg beyond it."""
+        One compiled call (:func:`twin.kernels.follower_steer`), two where a corner is
+        reached: the corner is cleared here in between."""
         dt = self.config.period_s if dt_s is None else dt_s
-        left, right, corner = kernels.follower_steer(
-            self._f,
-            self._p,
-            self._segments,
-            self._stations,
-            self._zones,
-            self._profile,
-            x,
-            y,
-            yaw,
-            dt,
-        )
-        if corner:
-            return self._turn_at_corner(x, y, yaw, dt)
-        return left, right
+        while True:
+            left, right, corner = kernels.follower_steer(
+                self._f,
+                self._p,
+                self._segments,
+                self._stations,
+                self._zones,
+                self._profile,
+                x,
+                y,
+                yaw,
+                dt,
+            )
+            if not corner:
+                return left, right
+            self._clear_corner()
 
-    def _turn_at_corner(self, x: float, y: float, yaw: float, dt: float) -> tuple[float, float]:
-        """Step past the corner reached: the next stop, the reference on the leg beyond the
-        corner, the vertex as the point to hold while turning on the spot, and the law's wheel
-        speeds for the turn that begins."""
+    def _clear_corner(self) -> None:
+        """Step past the corner reached: the next stop, the vertex as the point to hold while
+        turning on the spot, and the turn begun there (the search from the vertex on)."""
         f = self._f
         s_clear = f.item(kernels.FOLLOWER_S_STOP)
-        window = f.item(kernels.FOLLOWER_WINDOW)
         s_stop, final = self._next_stop(s_clear)
-        hi = min(s_stop, s_clear + window)
-        s_u, e, psi_r, kappa = self._reference(x, y, s_clear, hi)
         hold_x, hold_y = self.path.point_at(s_clear)
         f[kernels.FOLLOWER_S_CLEAR] = s_clear
         f[kernels.FOLLOWER_S_STOP] = s_stop
@@ -726,9 +714,8 @@ class PathFollower:
         f[kernels.FOLLOWER_HOLDING] = 1.0
         f[kernels.FOLLOWER_HOLD_X] = hold_x
         f[kernels.FOLLOWER_HOLD_Y] = hold_y
-        return kernels.follower_law(
-            f, self._p, self._profile, kernels.MODE_PIVOT, s_u, e, psi_r, kappa, x, y, yaw, dt
-        )
+        f[kernels.FOLLOWER_S] = s_clear
+        f[kernels.FOLLOWER_MODE] = kernels.MODE_PIVOT
 
     def last_command(self) -> GuidanceCommand:
         """The command of the last :meth:`steer` (or :meth:`command`)."""

@@ -942,8 +942,8 @@ MODE_DRIVE, MODE_PIVOT, MODE_FINISHED, MODE_HALT, MODE_SWEEP = range(5)
 #: halted (1), the speed cap, the sweep's station, its turns still to make and whether they
 #: are done (1), the clock, when and at what progress the vehicle last moved on, whether
 #: stalled (1) and finished (1); what the last command said besides (offset, look-ahead,
-#: heading error, left and right wheel speeds); the last search window; the sweep's targets
-#: (relative to the path heading), in the order they are turned to.
+#: heading error, left and right wheel speeds); the sweep's targets (relative to the path
+#: heading), in the order they are turned to.
 (
     FOLLOWER_S,
     FOLLOWER_PROGRESS,
@@ -972,9 +972,8 @@ MODE_DRIVE, MODE_PIVOT, MODE_FINISHED, MODE_HALT, MODE_SWEEP = range(5)
     FOLLOWER_HEADING_ERROR,
     FOLLOWER_LEFT,
     FOLLOWER_RIGHT,
-    FOLLOWER_WINDOW,
     FOLLOWER_SWEEP_TARGETS,
-) = range(29)
+) = range(28)
 SWEEP_TURNS = 3
 FOLLOWER_STATE = FOLLOWER_SWEEP_TARGETS + SWEEP_TURNS
 #: Its constants: :class:`~twin.guidance.GuidanceConfig`'s limits and gains, half the track,
@@ -1029,9 +1028,11 @@ def follower_steer(
     dt: float,
 ) -> tuple[float, float, bool]:
     """One call of the path follower (:meth:`twin.guidance.PathFollower.steer`): the reference
-    searched around the last station, the mode, and :func:`follower_law`'s wheel speeds
-    (left, right, False); or, where a corner is reached, nothing done but the window kept
-    (0, 0, True): the follower clears the corner and calls :func:`follower_law` itself."""
+    searched around the last station, the mode, and :func:`_follower_law`'s wheel speeds
+    (left, right, False); or, where a corner is reached, nothing done (0, 0, True): the
+    follower clears the corner (the next stop, the vertex to hold) and calls again from the
+    vertex, turning on the spot, so that the search runs from the vertex over the window, on
+    the leg beyond it."""
     v_prev = f[FOLLOWER_V]
     # The search runs from the last station over the distance three calls may travel (plus
     # a margin), never behind the last corner cleared nor beyond the next stop; max() and
@@ -1077,16 +1078,15 @@ def follower_steer(
         f[FOLLOWER_HOLD_Y] = y
     if mode == MODE_DRIVE and f[FOLLOWER_S_STOP] - s_u <= tolerance and v_prev <= creep:
         if f[FOLLOWER_STOP_FINAL] == 0.0:
-            f[FOLLOWER_WINDOW] = window
             return 0.0, 0.0, True
         mode = MODE_FINISHED
         s_u = f[FOLLOWER_S_STOP]
-    left, right = follower_law(f, p, profile, mode, s_u, e, psi_r, kappa, x, y, yaw, dt)
+    left, right = _follower_law(f, p, profile, mode, s_u, e, psi_r, kappa, x, y, yaw, dt)
     return left, right, False
 
 
 @_compiled
-def follower_law(
+def _follower_law(
     f: FloatArray,
     p: FloatArray,
     profile: FloatArray,

@@ -10,12 +10,14 @@ import itertools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import get_args
 
 import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from twin.guidance import GuidanceCommand, GuidanceConfig, PathFollower
+from twin import kernels
+from twin.guidance import _MODES, GuidanceCommand, GuidanceConfig, Mode, PathFollower
 from twin.paths import Path, PathConfig
 
 TRACK_M = 0.30
@@ -478,3 +480,45 @@ def test_no_progress_is_reported_as_a_stall() -> None:
 def test_a_run_that_moves_on_never_stalls() -> None:
     run = simulate(TRAPEZOID, t_max_s=40.0, wheel_lag_s=0.03)
     assert not any(c.stalled for c in run.commands)
+
+
+def test_the_follower_s_state_reads_as_plain_python_values() -> None:
+    """The state kept in the compiled law's array reads back as floats, bools and the mode's
+    name (a snapshot serialises them), the same through the properties and the command."""
+    follower = PathFollower(GuidanceConfig(), TRAPEZOID, TRACK_M)
+    x, y = TRAPEZOID.point_at(0.0)
+    command = follower.command(x, y, TRAPEZOID.heading_at(0.0))
+    follower.sweep(1.0, 0.3, 0.2)
+    for value in (follower.progress_m, follower.station_m, follower.v_m_s, follower.omega_rad_s):
+        assert type(value) is float
+    for flag in (follower.finished, follower.stalled, follower.sweep_done):
+        assert type(flag) is bool
+    assert follower.mode == command.mode == "drive"
+    assert type(command.finished) is bool and type(command.stalled) is bool
+    assert all(
+        type(value) is float
+        for value in (
+            command.v_m_s,
+            command.omega_rad_s,
+            command.left_wheel_m_s,
+            command.right_wheel_m_s,
+            command.s_m,
+            command.cross_track_m,
+            command.progress_m,
+            command.heading_error_rad,
+            command.lookahead_m,
+        )
+    )
+
+
+def test_each_mode_code_of_the_compiled_law_names_its_mode() -> None:
+    codes = (
+        kernels.MODE_DRIVE,
+        kernels.MODE_PIVOT,
+        kernels.MODE_FINISHED,
+        kernels.MODE_HALT,
+        kernels.MODE_SWEEP,
+    )
+    names = ("drive", "pivot", "finished", "halt", "sweep")
+    assert [_MODES[code] for code in codes] == list(names)
+    assert set(names) == set(get_args(Mode))
