@@ -902,10 +902,9 @@ def guide_reference(
     snap: float,
     zones: FloatArray,
 ) -> tuple[float, float, float, float]:
-    """The path follower's reference for the pose (:meth:`twin.guidance.PathFollower._reference`):
-    the station of the nearest point among s ∈ [lo, hi], the signed offset from the line of its
-    segment, and the reference heading and curvature (turning linearly with s over a rounded
-    vertex)."""
+    """The path follower's reference for the pose (:func:`follower_steer`): the station of
+    the nearest point among s ∈ [lo, hi], the signed offset from the line of its segment, and
+    the reference heading and curvature (turning linearly with s over a rounded vertex)."""
     s_u, _d2, j, along = path_search(x, y, lo, hi, closed, length, segments, stations, snap)
     # Offset from the segment's line: beyond a stop or behind the last corner the vehicle is
     # measured across the leg it is on, not by its distance to the vertex.
