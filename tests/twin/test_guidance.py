@@ -10,14 +10,12 @@ import itertools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import get_args
 
 import numpy as np
 import pytest
 from pydantic import ValidationError
 
-from twin import kernels
-from twin.guidance import _MODES, GuidanceCommand, GuidanceConfig, Mode, PathFollower
+from twin.guidance import GuidanceCommand, GuidanceConfig, PathFollower
 from twin.paths import Path, PathConfig
 
 TRACK_M = 0.30
@@ -511,14 +509,23 @@ def test_the_follower_s_state_reads_as_plain_python_values() -> None:
     )
 
 
-def test_each_mode_code_of_the_compiled_law_names_its_mode() -> None:
-    codes = (
-        kernels.MODE_DRIVE,
-        kernels.MODE_PIVOT,
-        kernels.MODE_FINISHED,
-        kernels.MODE_HALT,
-        kernels.MODE_SWEEP,
-    )
-    names = ("drive", "pivot", "finished", "halt", "sweep")
-    assert [_MODES[code] for code in codes] == list(names)
-    assert set(names) == set(get_args(Mode))
+def test_a_halt_in_a_corner_s_turn_holds_and_resume_turns_on_and_drives_on() -> None:
+    follower = PathFollower(GuidanceConfig(laps=1), TRAPEZOID, TRACK_M)
+    turn: list[int] = []
+
+    def act(index: int, command: GuidanceCommand) -> None:
+        if command.mode == "pivot" and not turn:
+            turn.append(index)
+            follower.halt()
+        elif turn and index == turn[0] + 50:
+            follower.resume()
+
+    record = drive_with(follower, 40.0, act)
+    begun = turn[0]
+    held = record[begun + 1 : begun + 51]
+    assert all(c.mode == "halt" and c.v_m_s == 0.0 and c.omega_rad_s == 0.0 for c, _ in held)
+    assert held[0][1] == held[-1][1]
+    assert np.hypot(held[0][1][0] - 4.0, held[0][1][1]) < 1e-3  # at the first corner
+    after = [c.mode for c, _ in record[begun + 51 :]]
+    assert after[0] == "pivot" and "drive" in after
+    assert record[-1][0].finished
