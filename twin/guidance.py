@@ -528,7 +528,7 @@ class PathFollower:
         p[kernels.FOLLOWER_P_STALL_AFTER] = cfg.stall_after_s
         p[kernels.FOLLOWER_P_STALL_DISTANCE] = cfg.stall_distance_m
         p[kernels.FOLLOWER_P_HALF_TRACK] = 0.5 * self.track_width_m
-        p[kernels.FOLLOWER_P_A_PLAN] = cfg.planned_decel_fraction * cfg.max_decel_m_s2
+        p[kernels.FOLLOWER_P_A_PLAN] = a_plan
         closed_flag, length, segments, stations, snap = path.search_arrays
         p[kernels.FOLLOWER_P_CLOSED] = 1.0 if closed_flag else 0.0
         p[kernels.FOLLOWER_P_LENGTH] = length
