@@ -478,3 +478,54 @@ def test_no_progress_is_reported_as_a_stall() -> None:
 def test_a_run_that_moves_on_never_stalls() -> None:
     run = simulate(TRAPEZOID, t_max_s=40.0, wheel_lag_s=0.03)
     assert not any(c.stalled for c in run.commands)
+
+
+def test_the_follower_s_state_reads_as_plain_python_values() -> None:
+    """The state kept in the compiled law's array reads back as floats, bools and the mode's
+    name (a snapshot serialises them), the same through the properties and the command."""
+    follower = PathFollower(GuidanceConfig(), TRAPEZOID, TRACK_M)
+    x, y = TRAPEZOID.point_at(0.0)
+    command = follower.command(x, y, TRAPEZOID.heading_at(0.0))
+    follower.sweep(1.0, 0.3, 0.2)
+    for value in (follower.progress_m, follower.station_m, follower.v_m_s, follower.omega_rad_s):
+        assert type(value) is float
+    for flag in (follower.finished, follower.stalled, follower.sweep_done):
+        assert type(flag) is bool
+    assert follower.mode == command.mode == "drive"
+    assert type(command.finished) is bool and type(command.stalled) is bool
+    assert all(
+        type(value) is float
+        for value in (
+            command.v_m_s,
+            command.omega_rad_s,
+            command.left_wheel_m_s,
+            command.right_wheel_m_s,
+            command.s_m,
+            command.cross_track_m,
+            command.progress_m,
+            command.heading_error_rad,
+            command.lookahead_m,
+        )
+    )
+
+
+def test_a_halt_in_a_corner_s_turn_holds_and_resume_turns_on_and_drives_on() -> None:
+    follower = PathFollower(GuidanceConfig(laps=1), TRAPEZOID, TRACK_M)
+    turn: list[int] = []
+
+    def act(index: int, command: GuidanceCommand) -> None:
+        if command.mode == "pivot" and not turn:
+            turn.append(index)
+            follower.halt()
+        elif turn and index == turn[0] + 50:
+            follower.resume()
+
+    record = drive_with(follower, 40.0, act)
+    begun = turn[0]
+    held = record[begun + 1 : begun + 51]
+    assert all(c.mode == "halt" and c.v_m_s == 0.0 and c.omega_rad_s == 0.0 for c, _ in held)
+    assert held[0][1] == held[-1][1]
+    assert np.hypot(held[0][1][0] - 4.0, held[0][1][1]) < 1e-3  # at the first corner
+    after = [c.mode for c, _ in record[begun + 51 :]]
+    assert after[0] == "pivot" and "drive" in after
+    assert record[-1][0].finished
