@@ -974,7 +974,7 @@ ZONE_UX, ZONE_UY, ZONE_HEADING, ZONE_R_START, ZONE_PHI_START, ZONE_R_END, ZONE_P
 ZONE_ROWS = 7
 
 
-@_compiled
+@_uncounted
 def guide_reference(
     x: float,
     y: float,
@@ -1098,7 +1098,7 @@ PROFILE_BOUND, PROFILE_CAP2, PROFILE_V2 = range(3)
 PROFILE_ROWS = 3
 
 
-@_compiled
+@_uncounted
 def follower_steer(
     f: FloatArray,
     p: FloatArray,
@@ -1169,7 +1169,7 @@ def follower_steer(
     return left, right, False
 
 
-@_compiled
+@_uncounted
 def _follower_law(
     f: FloatArray,
     p: FloatArray,
@@ -1276,7 +1276,7 @@ def _follower_law(
     return left, right
 
 
-@_compiled
+@_uncounted
 def _follower_aligned(p: FloatArray, heading_error: float, v_prev: float, w_prev: float) -> bool:
     """A turn on the spot is over: the heading error below ``align_tolerance_rad``, and the
     vehicle still (ω within twice what the proportional law asks at the tolerance, v at creep
@@ -1289,7 +1289,7 @@ def _follower_aligned(p: FloatArray, heading_error: float, v_prev: float, w_prev
     )
 
 
-@_compiled
+@_uncounted
 def _follower_next_mode(
     f: FloatArray, p: FloatArray, mode: int, dpsi_spot: float, v_prev: float, w_prev: float
 ) -> int:
@@ -1310,7 +1310,7 @@ def _follower_next_mode(
     return mode
 
 
-@_compiled
+@_uncounted
 def _follower_sweep_turn(
     f: FloatArray, p: FloatArray, psi_r: float, yaw: float, v_prev: float, w_prev: float
 ) -> float:
@@ -1330,7 +1330,7 @@ def _follower_sweep_turn(
     return dpsi
 
 
-@_compiled
+@_uncounted
 def _follower_speed_target(
     f: FloatArray,
     p: FloatArray,
@@ -1355,7 +1355,7 @@ def _follower_speed_target(
     return 0.0
 
 
-@_compiled
+@_uncounted
 def _follower_driving_speed(
     f: FloatArray,
     p: FloatArray,
@@ -1390,7 +1390,7 @@ def _follower_driving_speed(
     return v_t * c if c > 0.0 else 0.0
 
 
-@_compiled
+@_uncounted
 def _follower_profile_speed(p: FloatArray, profile: FloatArray, s_u: float) -> float:
     """The speed profile's cap at the (unwrapped) station: the breakpoint's cap, or the speed
     braked back from the next breakpoint, whichever is less, m/s."""
@@ -1409,7 +1409,7 @@ def _follower_profile_speed(p: FloatArray, profile: FloatArray, s_u: float) -> f
     return math.sqrt(0.0 if v2 < 0.0 else v2)
 
 
-@_compiled
+@_uncounted
 def _follower_pivot_hold_speed(
     f: FloatArray, p: FloatArray, x: float, y: float, yaw: float
 ) -> float:
@@ -1432,7 +1432,7 @@ def _follower_pivot_hold_speed(
     return v
 
 
-@_compiled
+@_uncounted
 def _follower_yaw_rate_target(
     p: FloatArray,
     mode: int,
