@@ -1,8 +1,8 @@
 """The arithmetic of the twin's hot loops, compiled: the base step (the wheels' speed loops,
 motors, gearboxes and encoders, and the true motion of the vehicle they drive), the wheel
 odometry and its dead reckoning, the nearest point of a path (and, on it, the path follower's
-reference and the metrics' reference point), the metrics' running figures, and the fix filter's
-steps, covariance step and variance across the heading.
+reference and the metrics' reference point), the path follower's steering law, the metrics'
+running figures, and the fix filter's steps, covariance step and variance across the heading.
 
 These functions are the only implementation of what they compute; the classes that model each
 part (:class:`~twin.motor.DcMotor`, :class:`~twin.motor.Backlash`,
