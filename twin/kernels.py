@@ -1096,6 +1096,213 @@ def fix_across_variance(
     return across_variance(P, yaw, lever)
 
 
+# --------------------------------------------------------------------------- nail reading
+
+#: Side of the cells of the nail map's lookup grid, m (:class:`~twin.nails.NailMap`): larger
+#: than the sensor bar's reach, so that the 3×3 cells around a point hold every nail within it.
+NAIL_GRID_CELL_M = 0.25
+#: A nail grid laid out for :func:`grid_block` (:meth:`twin.nails.NailMap.grid_arrays`): the
+#: cells in increasing (x, y) order as rows of (cell x, cell y, first member), one more row
+#: whose first member ends the last block; and the members, (index, x, y) each, the nails of
+#: the 3×3 cells around each cell one after the other.
+GRID_CELL_X, GRID_CELL_Y, GRID_FIRST = range(3)
+MEMBER_INDEX, MEMBER_X, MEMBER_Y = range(3)
+#: The look-up of the nails within the bar's reach (:func:`nails_under_bar`): the bar's
+#: offset ahead of the axle and its reach squared, m and m²; what it found: the lateral offset
+#: of the nearest in the bar frame (NaN without any), m, and the index of the nail under the
+#: bar by :meth:`~twin.nails.NailMap.nail_under`'s pick (−1 without any).
+NEAR_BAR_OFFSET, NEAR_REACH2, NEAR_LATERAL, NEAR_UNDER = range(4)
+NEAR_STATE = 4
+#: The sensor bar (:class:`~twin.magnets.SensorBar`): the field constant μ0·m/4π in gauss·m³
+#: and the squared height of the sensors over the dipole (the nail in reach's, set by
+#: :meth:`~twin.magnets.SensorBar.over_nail`), each channel's offset and lateral position, the
+#: read noise's and the drives' σ, and the output chain: field range, gain, mid-supply, LSB
+#: and the top ADC code.
+BAR_FIELD_K, BAR_H2, BAR_OFFSET_LEFT, BAR_OFFSET_RIGHT, BAR_Y_LEFT, BAR_Y_RIGHT = range(6)
+BAR_NOISE, BAR_DRIVE_SIGMA, BAR_CLIP, BAR_GAIN, BAR_MID, BAR_LSB, BAR_TOP = range(6, 13)
+BAR_PARAMS = 13
+#: One sample of the bar (:class:`~twin.magnets.BarReading`'s fields in their order; the
+#: clipped flags as 0 or 1).
+READ_FIELD_LEFT, READ_FIELD_RIGHT, READ_U1, READ_U2 = range(4)
+READ_CLIPPED_LEFT, READ_CLIPPED_RIGHT, READ_SUM = range(4, 7)
+READ_STATE = 7
+#: Cell coordinates beyond which a point is taken to lie in no cell of any grid (far beyond
+#: the ±1000 m a map may span, and within int64).
+_FARTHEST_CELL = 1e15
+
+
+@_inlined
+def grid_block(cells: IntArray, x: float, y: float) -> tuple[int, int]:
+    """The members of the nail grid's cell holding (x, y) (the nails of the 3×3 cells around
+    it), as the span [first, end) of the members' rows; (0, 0) for a point in no cell, (−1, −1)
+    for a point that is not finite."""
+    fx = math.floor(x / NAIL_GRID_CELL_M)
+    fy = math.floor(y / NAIL_GRID_CELL_M)
+    if not (math.isfinite(fx) and math.isfinite(fy)):
+        return -1, -1
+    if abs(fx) > _FARTHEST_CELL or abs(fy) > _FARTHEST_CELL:
+        return 0, 0
+    cx = int(fx)
+    cy = int(fy)
+    count = cells.shape[0] - 1
+    lo = 0
+    hi = count
+    while lo < hi:
+        mid = (lo + hi) // 2
+        mx = cells[mid, GRID_CELL_X]
+        if mx < cx or (mx == cx and cells[mid, GRID_CELL_Y] < cy):
+            lo = mid + 1
+        else:
+            hi = mid
+    if lo == count or cells[lo, GRID_CELL_X] != cx or cells[lo, GRID_CELL_Y] != cy:
+        return 0, 0
+    return cells[lo, GRID_FIRST], cells[lo + 1, GRID_FIRST]
+
+
+@_compiled
+def nails_under_bar(
+    found: FloatArray,
+    near: FloatArray,
+    cells: IntArray,
+    members: FloatArray,
+    x: float,
+    y: float,
+    yaw: float,
+) -> int:
+    """The nails within the bar's reach of the bar ahead of the axle at (x, y, yaw), from a
+    nail grid (:func:`grid_block`), with the bar's offset and reach and what was found in
+    ``near`` (:meth:`twin.nail_navigation.NailNavigation._nails_under_bar`): their (along,
+    lateral) in the bar frame as the first rows of ``found``; how many (−1 for a pose that is
+    not finite). The nearest is the first at the least distance, the nail under the bar the
+    last."""
+    bar_offset = near[NEAR_BAR_OFFSET]
+    reach2 = near[NEAR_REACH2]
+    c = math.cos(yaw)
+    s = math.sin(yaw)
+    bar_x = x + bar_offset * c
+    bar_y = y + bar_offset * s
+    first, end = grid_block(cells, bar_x, bar_y)
+    count = 0
+    nearest_d2 = math.inf
+    nearest_lateral = math.nan
+    under = -1.0
+    under_d2 = reach2
+    for row in range(first, end):
+        dx = members[row, MEMBER_X] - bar_x
+        dy = members[row, MEMBER_Y] - bar_y
+        d2 = dx * dx + dy * dy
+        if d2 <= reach2:
+            lateral = -s * dx + c * dy
+            found[count, 0] = c * dx + s * dy
+            found[count, 1] = lateral
+            count += 1
+            if d2 < nearest_d2:
+                nearest_d2 = d2
+                nearest_lateral = lateral
+            if d2 <= under_d2:
+                under = members[row, MEMBER_INDEX]
+                under_d2 = d2
+    near[NEAR_LATERAL] = nearest_lateral
+    near[NEAR_UNDER] = under
+    return -1 if first < 0 else count
+
+
+@_inlined
+def bar_output(out: FloatArray, p: FloatArray, f1: float, f2: float) -> float:
+    """The bar's output chain (:meth:`twin.magnets.SensorBar._output`): each channel clipped at
+    the field range, then the gain onto mid-supply and the ADC's code, clipped at its rails,
+    into ``out``; the summed field. Comparisons, in the order of the Python they replace, so
+    that a NaN field passes through unclipped; the code rounded half to even, as ``round``."""
+    clip = p[BAR_CLIP]
+    clipped_1 = clipped_2 = 0.0
+    if f1 > clip:
+        f1 = clip
+        clipped_1 = 1.0
+    elif f1 < -clip:
+        f1 = -clip
+        clipped_1 = 1.0
+    if f2 > clip:
+        f2 = clip
+        clipped_2 = 1.0
+    elif f2 < -clip:
+        f2 = -clip
+        clipped_2 = 1.0
+    lsb = p[BAR_LSB]
+    top = p[BAR_TOP]
+    code_1 = np.rint((p[BAR_MID] + p[BAR_GAIN] * f1) / lsb)
+    code_2 = np.rint((p[BAR_MID] + p[BAR_GAIN] * f2) / lsb)
+    if code_1 <= 0.0:
+        u1 = 0.0
+        clipped_1 = 1.0
+    elif code_1 >= top:
+        u1 = top * lsb
+        clipped_1 = 1.0
+    else:
+        u1 = code_1 * lsb
+    if code_2 <= 0.0:
+        u2 = 0.0
+        clipped_2 = 1.0
+    elif code_2 >= top:
+        u2 = top * lsb
+        clipped_2 = 1.0
+    else:
+        u2 = code_2 * lsb
+    total = f1 + f2
+    out[READ_FIELD_LEFT] = f1
+    out[READ_FIELD_RIGHT] = f2
+    out[READ_U1] = u1
+    out[READ_U2] = u2
+    out[READ_CLIPPED_LEFT] = clipped_1
+    out[READ_CLIPPED_RIGHT] = clipped_2
+    out[READ_SUM] = total
+    return total
+
+
+@_compiled
+def bar_output_chain(out: FloatArray, p: FloatArray, f1: float, f2: float) -> float:
+    """:func:`bar_output`, for a caller in Python."""
+    return bar_output(out, p, f1, f2)
+
+
+@_compiled
+def bar_read(
+    out: FloatArray,
+    p: FloatArray,
+    nails: FloatArray,
+    count: int,
+    noise_left: float,
+    noise_right: float,
+    drive_left: float,
+    drive_right: float,
+) -> float:
+    """One sample of the bar on the vehicle (:meth:`twin.magnets.SensorBar.read_near`) into
+    ``out``: each channel's offset, its read noise (σ times the standard normal draw) and, with
+    the drives' σ above zero, their interference, then the dipole field of each of the first
+    ``count`` nails (along, lateral) in ``nails`` at both sensors, B_z = k·(3h² − r²)/r⁵, and
+    the output chain (:func:`bar_output`); the summed field."""
+    k = p[BAR_FIELD_K]
+    h2 = p[BAR_H2]
+    y_left = p[BAR_Y_LEFT]
+    y_right = p[BAR_Y_RIGHT]
+    f1 = p[BAR_OFFSET_LEFT] + p[BAR_NOISE] * noise_left
+    f2 = p[BAR_OFFSET_RIGHT] + p[BAR_NOISE] * noise_right
+    drive = p[BAR_DRIVE_SIGMA]
+    if drive > 0.0:
+        f1 += drive * drive_left
+        f2 += drive * drive_right
+    for i in range(count):
+        along = nails[i, 0]
+        lateral = nails[i, 1]
+        a2h2 = along * along + h2
+        dy = lateral - y_left
+        r2 = a2h2 + dy * dy
+        f1 += k * (3.0 * h2 - r2) / (r2 * r2 * math.sqrt(r2))
+        dy = lateral - y_right
+        r2 = a2h2 + dy * dy
+        f2 += k * (3.0 * h2 - r2) / (r2 * r2 * math.sqrt(r2))
+    return bar_output(out, p, f1, f2)
+
+
 # -------------------------------------------------------------------------------- metrics
 
 #: Running figures (:class:`~twin.metrics.MetricsAccumulator`): the sums of |Δx|, |Δy| and of

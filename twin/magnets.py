@@ -87,6 +87,7 @@ import numpy as np
 import numpy.typing as npt
 from pydantic import Field, model_validator
 
+from twin import kernels
 from twin.frozen import FrozenModel
 from twin.noise import NormalStream
 from twin.records import slot_init
@@ -373,21 +374,13 @@ class SensorBar:
     """
 
     __slots__ = (
-        "_clip",
         "_depth",
         "_drive_noise",
         "_drive_sigma",
-        "_field_k",
-        "_gain",
-        "_h2",
-        "_lsb",
-        "_max_code",
-        "_mid",
         "_noise",
-        "_offset_left",
-        "_offset_right",
+        "_p",
         "_rng",
-        "_sensor_lateral",
+        "_sample",
         "_sensor_y",
         "config",
         "offsets_gauss",
@@ -404,19 +397,26 @@ class SensorBar:
         self.offsets_gauss: FloatArray = rng.normal(0.0, config.offset_sigma_gauss, size=2)
         self._sensor_y = np.array(config.sensor_lateral_m, dtype=np.float64)
         self._depth = config.dipole_depth_m
-        self._gain = config.output_v_per_gauss
-        self._mid = config.output_mid_v
-        self._lsb = config.adc_lsb_v
-        self._max_code = float(2**config.adc_bits - 1)
-        self._clip = config.clip_gauss
         self._noise = config.noise_sigma_gauss
-        self._offset_left = float(self.offsets_gauss[0])
-        self._offset_right = float(self.offsets_gauss[1])
-        self._sensor_lateral = config.sensor_lateral_m
         self._drive_sigma = config.drive_noise_gauss if drive_noise is not None else 0.0
         self._drive_noise = drive_noise
-        self._field_k = MU0_OVER_4PI * config.moment_am2 * GAUSS_PER_TESLA
-        self._h2 = self._depth * self._depth
+        # The constants and the nail in reach, as the compiled reading takes them (laid out in
+        # twin.kernels), and the last sample read.
+        p = np.zeros(kernels.BAR_PARAMS)
+        p[kernels.BAR_FIELD_K] = MU0_OVER_4PI * config.moment_am2 * GAUSS_PER_TESLA
+        p[kernels.BAR_H2] = self._depth * self._depth
+        p[kernels.BAR_OFFSET_LEFT] = float(self.offsets_gauss[0])
+        p[kernels.BAR_OFFSET_RIGHT] = float(self.offsets_gauss[1])
+        p[kernels.BAR_Y_LEFT], p[kernels.BAR_Y_RIGHT] = config.sensor_lateral_m
+        p[kernels.BAR_NOISE] = self._noise
+        p[kernels.BAR_DRIVE_SIGMA] = self._drive_sigma
+        p[kernels.BAR_CLIP] = config.clip_gauss
+        p[kernels.BAR_GAIN] = config.output_v_per_gauss
+        p[kernels.BAR_MID] = config.output_mid_v
+        p[kernels.BAR_LSB] = config.adc_lsb_v
+        p[kernels.BAR_TOP] = float(2**config.adc_bits - 1)
+        self._p: FloatArray = p
+        self._sample: FloatArray = np.zeros(kernels.READ_STATE)
 
     def over_nail(self, moment_scale: float, height_offset_m: float) -> None:
         """The nail in reach from now on: its moment over the configured one and how much
@@ -424,8 +424,11 @@ class SensorBar:
         depth = self._depth + height_offset_m
         if depth < MIN_DIPOLE_DEPTH_M:
             depth = MIN_DIPOLE_DEPTH_M
-        self._field_k = MU0_OVER_4PI * (self.config.moment_am2 * moment_scale) * GAUSS_PER_TESLA
-        self._h2 = depth * depth
+        p = self._p
+        p[kernels.BAR_FIELD_K] = (
+            MU0_OVER_4PI * (self.config.moment_am2 * moment_scale) * GAUSS_PER_TESLA
+        )
+        p[kernels.BAR_H2] = depth * depth
 
     def true_fields_gauss(
         self, nail_offsets_body: npt.ArrayLike, moments_am2: npt.ArrayLike | None = None
@@ -469,64 +472,40 @@ class SensorBar:
         ``nails``: (along, lateral) of each nail in the bar frame, m, all of the nail in reach's
         strength and height (:meth:`over_nail`; the configured ones until it is called).
         ``noise_left`` and ``noise_right``: standard normal draws for the two channels' read
-        noise; the drives' interference is drawn from the bar's own stream. The twin reads at
-        the navigation rate while a nail is near; this path spares it the array work of
-        :meth:`read`.
+        noise; the drives' interference is drawn from the bar's own stream.
         """
-        k = self._field_k
-        h2 = self._h2
-        y_left, y_right = self._sensor_lateral
-        f1 = self._offset_left + self._noise * noise_left
-        f2 = self._offset_right + self._noise * noise_right
-        if self._drive_sigma > 0.0 and self._drive_noise is not None:
-            f1 += self._drive_sigma * self._drive_noise.next()
-            f2 += self._drive_sigma * self._drive_noise.next()
-        for along, lateral in nails:
-            a2h2 = along * along + h2
-            dy = lateral - y_left
-            r2 = a2h2 + dy * dy
-            f1 += k * (3.0 * h2 - r2) / (r2 * r2 * math.sqrt(r2))
-            dy = lateral - y_right
-            r2 = a2h2 + dy * dy
-            f2 += k * (3.0 * h2 - r2) / (r2 * r2 * math.sqrt(r2))
-        return self._output(f1, f2)
+        offsets = np.array(nails, dtype=np.float64).reshape(-1, 2)
+        self.sample_near(offsets, len(nails), noise_left, noise_right)
+        return self.last_reading()
+
+    def sample_near(
+        self, nails: FloatArray, count: int, noise_left: float, noise_right: float
+    ) -> float:
+        """:meth:`read_near` of the first ``count`` rows (along, lateral) of ``nails``, kept
+        for :meth:`last_reading` (:func:`twin.kernels.bar_read`); the summed field, gauss. The
+        twin reads at the navigation rate while a nail is near, and most of those readings
+        start no pass: they need no :class:`BarReading`."""
+        drive = self._drive_noise
+        if self._drive_sigma > 0.0 and drive is not None:
+            drive_left = drive.next()
+            drive_right = drive.next()
+        else:
+            drive_left = drive_right = 0.0
+        return kernels.bar_read(
+            self._sample, self._p, nails, count, noise_left, noise_right, drive_left, drive_right
+        )
+
+    def last_reading(self) -> BarReading:
+        """The last sample read, as a :class:`BarReading`."""
+        f1, f2, u1, u2, clipped_1, clipped_2, total = self._sample.tolist()
+        # In the order of BarReading's fields (positional arguments are the cheaper call).
+        return BarReading(f1, f2, u1, u2, clipped_1 != 0.0, clipped_2 != 0.0, total)
 
     def _output(self, f1: float, f2: float) -> BarReading:
-        """Clip each channel at the field range, then the output chain and the ADC."""
-        # Comparisons rather than min() and max(): this runs at every reading near a nail, and
-        # the builtins' calls cost more than the rest of it. A NaN field passes through as
-        # min(max(·)) would pass it, unclipped.
-        clip = self._clip
-        if f1 > clip:
-            f1, clipped_1 = clip, True
-        elif f1 < -clip:
-            f1, clipped_1 = -clip, True
-        else:
-            clipped_1 = False
-        if f2 > clip:
-            f2, clipped_2 = clip, True
-        elif f2 < -clip:
-            f2, clipped_2 = -clip, True
-        else:
-            clipped_2 = False
-        lsb = self._lsb
-        top = self._max_code
-        code_1 = round((self._mid + self._gain * f1) / lsb)
-        code_2 = round((self._mid + self._gain * f2) / lsb)
-        if code_1 <= 0:
-            u1, clipped_1 = 0.0, True
-        elif code_1 >= top:
-            u1, clipped_1 = top * lsb, True
-        else:
-            u1 = code_1 * lsb
-        if code_2 <= 0:
-            u2, clipped_2 = 0.0, True
-        elif code_2 >= top:
-            u2, clipped_2 = top * lsb, True
-        else:
-            u2 = code_2 * lsb
-        # In the order of BarReading's fields (positional arguments are the cheaper call).
-        return BarReading(f1, f2, u1, u2, clipped_1, clipped_2, f1 + f2)
+        """Clip each channel at the field range, then the output chain and the ADC
+        (:func:`twin.kernels.bar_output`)."""
+        kernels.bar_output_chain(self._sample, self._p, f1, f2)
+        return self.last_reading()
 
 
 def nail_offsets_in_bar(

@@ -74,6 +74,7 @@ import numpy as np
 import numpy.typing as npt
 from pydantic import Field
 
+from twin import kernels
 from twin.fix_filter import EX, EY, HEADING, SCALE, FixFilter, FixUpdate
 from twin.frozen import FrozenModel
 from twin.line_watch import STANDSTILL, LineWatch
@@ -415,7 +416,13 @@ class NailNavigation:
         self._calibration = calibration
         self._detector = NailDetector.from_config(magnets)
         self._bar_offset = magnets.bar_forward_offset_m
-        self._bar_reach2 = magnets.active_window_m**2
+        # The nails in the floor as the compiled look-up takes them, and what it finds: at most
+        # the members of one grid cell.
+        self._true_cells, self._true_members = nail_map.true_grid
+        self._found: FloatArray = np.zeros((max(_largest_block(self._true_cells), 1), 2))
+        self._near: FloatArray = np.zeros(kernels.NEAR_STATE)
+        self._near[kernels.NEAR_BAR_OFFSET] = self._bar_offset
+        self._near[kernels.NEAR_REACH2] = magnets.active_window_m**2
         self._active_window = magnets.active_window_m
         self._normalised = navigation.reading == "normalised" and calibration.ratio_range_m > 0.0
         self.reach_m = (
@@ -714,27 +721,37 @@ class NailNavigation:
         odometer_m: float,
     ) -> None:
         """Read the bar at the true pose; at the end of a pass, weigh it and fix ``estimate``."""
-        near, nearest_lateral, under = self._nails_under_bar(truth)
+        count = self._nails_under_bar(truth)
         detector = self._detector
-        if not near:
+        if not count:
             finished = detector.flush()
             if finished is not None:
                 self._on_pass(finished, t, estimate)
             return
+        bar = self._bar
         if self._nails_vary:
             # The bar sees the strength and the floor's height of the nail nearest to it.
-            self._bar.over_nail(*self._nail_map.nail_properties(under))
+            bar.over_nail(*self._nail_map.nail_properties(int(self._near[kernels.NEAR_UNDER])))
         noise = self._read_noise
-        reading = self._bar.read_near(near, noise.next(), noise.next())
+        total = bar.sample_near(self._found, count, noise.next(), noise.next())
         self._stamp += 1
-        stamp = self._stamp
         in_pass = detector.in_pass
+        if not in_pass and not total > detector.threshold_gauss:
+            # Outside a pass a reading that starts none is neither kept nor looked at again.
+            return
+        reading = bar.last_reading()
+        stamp = self._stamp
         finished = detector.update(reading, float(stamp))
         # A reading is kept while a pass lasts: the one that starts it, those within it and
         # the one that ends it (outside a pass nothing is kept).
         if in_pass or detector.in_pass:
             self._samples[stamp] = _BarSample(
-                estimate.x, estimate.y, estimate.yaw, odometer_m, nearest_lateral, reading
+                estimate.x,
+                estimate.y,
+                estimate.yaw,
+                odometer_m,
+                self._near.item(kernels.NEAR_LATERAL),
+                reading,
             )
         if finished is not None:
             self._on_pass(finished, t, estimate)
@@ -771,35 +788,25 @@ class NailNavigation:
 
     # --------------------------------------------------------------------- the reading
 
-    def _nails_under_bar(self, truth: VehicleTruth) -> tuple[list[tuple[float, float]], float, int]:
-        """The nails within the bar's reach at the true pose, as (along, lateral) in the bar
-        frame, the lateral offset of the nearest (NaN without any), m, and the index of the
-        nearest by :meth:`~twin.nails.NailMap.nail_under` (−1 without any)."""
+    def _nails_under_bar(self, truth: VehicleTruth) -> int:
+        """How many nails lie within the bar's reach at the true pose; their (along, lateral)
+        in the bar frame are the first rows of ``_found``, the lateral offset of the nearest
+        (NaN without any) and the index of the nearest by
+        :meth:`~twin.nails.NailMap.nail_under` (−1 without any) are in ``_near``
+        (:func:`twin.kernels.nails_under_bar`)."""
         x, y, yaw = truth.xy_yaw
-        c = math.cos(yaw)
-        s = math.sin(yaw)
-        bar_x = x + self._bar_offset * c
-        bar_y = y + self._bar_offset * s
-        # Most samples have no nail in reach; the check in plain floats spares the array work
-        # of a reading.
-        reach2 = self._bar_reach2
-        near: list[tuple[float, float]] = []
-        nearest_d2 = math.inf
-        nearest_lateral = math.nan
-        under = -1
-        under_d2 = reach2
-        for index, nx, ny in self._nail_map.true_near(bar_x, bar_y):
-            dx = nx - bar_x
-            dy = ny - bar_y
-            d2 = dx * dx + dy * dy
-            if d2 <= reach2:
-                lateral = -s * dx + c * dy
-                near.append((c * dx + s * dy, lateral))
-                if d2 < nearest_d2:
-                    nearest_d2, nearest_lateral = d2, lateral
-                if d2 <= under_d2:
-                    under, under_d2 = index, d2
-        return near, nearest_lateral, under
+        count = kernels.nails_under_bar(
+            self._found,
+            self._near,
+            self._true_cells,
+            self._true_members,
+            x,
+            y,
+            yaw,
+        )
+        if count < 0:
+            raise ValueError(f"the true pose is not finite: ({x}, {y}, {yaw})")
+        return count
 
     def _choose_reading(self, nail_pass: NailPass) -> tuple[_BarSample, LateralReading] | None:
         """The reading of a pass to fix by: over the nail along the track, or at the bar's
@@ -1286,6 +1293,13 @@ def _table_error_variance(
         spread = true_offsets(1.0, height_sigma_m) - true_offsets(1.0, -height_sigma_m)
         variance += (0.5 * spread) ** 2
     return offsets, variance
+
+
+def _largest_block(cells: npt.NDArray[np.int64]) -> int:
+    """The most members any cell of a nail grid has (:func:`twin.kernels.grid_block`)."""
+    if cells.shape[0] < 2:
+        return 0
+    return int(np.max(np.diff(cells[:, kernels.GRID_FIRST])))
 
 
 def _detection_range(bar: SensorBar, magnets: MagnetConfig, start_m: float) -> float:

@@ -22,13 +22,18 @@ An explicit nail may also lie a given distance off its survey (``misplaced_x_m``
 import math
 
 import numpy as np
+import numpy.typing as npt
 from pydantic import Field, field_validator
 
+from twin import kernels
 from twin.frozen import FrozenModel
 from twin.paths import Path, PathConfig
 
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+
 #: Side of the cells of the lookup grid, metres: larger than the sensor bar's reach.
-GRID_CELL_M = 0.25
+GRID_CELL_M = kernels.NAIL_GRID_CELL_M
 
 
 class NailSpec(FrozenModel):
@@ -223,6 +228,10 @@ class NailMap:
         self._true_list = self.true.tolist()
         self._true_points = _with_positions(self._grid, self._true_list)
         self._surveyed_points = _with_positions(self._surveyed_grid, self._surveyed_list)
+        #: The grids of the true nails in the floor and of the surveyed ones, laid out for the
+        #: compiled look-ups (:func:`twin.kernels.grid_block`): cells and members.
+        self.true_grid = _grid_arrays(self._true_points)
+        self.surveyed_grid = _grid_arrays(self._surveyed_points)
         count = len(self._surveyed_list)
         #: Each nail's moment over the configured one, 1 + ε.
         self.moment_scale = np.ones(count)
@@ -336,3 +345,20 @@ def _with_positions(
         cell: tuple((index, positions[index][0], positions[index][1]) for index in indices)
         for cell, indices in grid.items()
     }
+
+
+def _grid_arrays(
+    points: dict[tuple[int, int], tuple[tuple[int, float, float], ...]],
+) -> tuple[IntArray, FloatArray]:
+    """A grid with its points' positions (:func:`_with_positions`) as the arrays of
+    :func:`twin.kernels.grid_block`: the cells in increasing (x, y) order with the first row of
+    each one's members, and the members (index, x, y) in each cell's order."""
+    keys = sorted(points)
+    cells = np.zeros((len(keys) + 1, 3), dtype=np.int64)
+    rows: list[tuple[int, float, float]] = []
+    for row, key in enumerate(keys):
+        cells[row] = (key[0], key[1], len(rows))
+        rows.extend(points[key])
+    cells[len(keys), kernels.GRID_FIRST] = len(rows)
+    members = np.array(rows, dtype=np.float64).reshape(-1, 3)
+    return cells, members
