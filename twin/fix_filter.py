@@ -126,6 +126,12 @@ class FixFilter:
         m² (the sensor bar's, with the bar's offset as the lever)."""
         return kernels.fix_across_variance(self.P, self._steps, self._q, yaw_rad, lever_m)
 
+    def arrays(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """P, the steps accumulated since the last flush and the constants, as the compiled
+        functions take them (:func:`twin.kernels.fix_across_variance`); P is replaced at a fix,
+        so they are taken anew for every call."""
+        return self.P, self._steps, self._q
+
     @staticmethod
     def across_row(yaw_rad: float, lever_m: float) -> FloatArray:
         """H of a reading across the heading ``yaw_rad`` at ``lever_m`` ahead of the axle."""

@@ -1303,6 +1303,49 @@ def bar_read(
     return bar_output(out, p, f1, f2)
 
 
+#: The miss watch's look-up (:func:`bar_watch`): the bar's offset ahead of the axle, m, and
+#: the square of a little more than the reach within which a map nail counts as passed, m²;
+#: how many map nails the estimated bar has within that, and their indices from
+#: ``WATCH_NAILS`` on.
+WATCH_BAR_OFFSET, WATCH_REACH2, WATCH_COUNT = range(3)
+WATCH_NAILS = 3
+
+
+@_compiled
+def bar_watch(
+    w: FloatArray,
+    P: FloatArray,
+    a: FloatArray,
+    q: FloatArray,
+    cells: IntArray,
+    members: FloatArray,
+    x: float,
+    y: float,
+    yaw: float,
+) -> float:
+    """The guidance rate's watch of the estimated bar, the estimate at (x, y, yaw)
+    (:meth:`twin.nail_navigation.NailNavigation.watch`): the fix filter's variance across the
+    heading at the bar (:func:`fix_across_variance`), returned, and the surveyed nails of a
+    nail grid (:func:`grid_block`) within the reach in ``w``, listed there in the grid's order
+    (the caller decides at the exact reach: the squared distance here only spares it the
+    nails further off). A pose that is not finite lists none."""
+    bar_offset = w[WATCH_BAR_OFFSET]
+    variance = fix_across_variance(P, a, q, yaw, bar_offset)
+    bar_x = x + bar_offset * math.cos(yaw)
+    bar_y = y + bar_offset * math.sin(yaw)
+    first, end = grid_block(cells, bar_x, bar_y)
+    reach2 = w[WATCH_REACH2]
+    count = 0
+    for row in range(max(first, 0), end):
+        dx = members[row, MEMBER_X] - bar_x
+        dy = members[row, MEMBER_Y] - bar_y
+        if dx * dx + dy * dy < reach2:
+            w[WATCH_NAILS + count] = members[row, MEMBER_INDEX]
+            count += 1
+    w[WATCH_COUNT] = count
+    return variance
+
+
 # -------------------------------------------------------------------------------- metrics
 
 #: Running figures (:class:`~twin.metrics.MetricsAccumulator`): the sums of |Δx|, |Δy| and of

@@ -81,7 +81,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Self
+from typing import Self, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -566,6 +566,11 @@ class LateralReading:
 class Calibration(FrozenModel):
     """The result of :func:`calibrate`: eq. 12's k* with its intercept and linear range."""
 
+    # The normalised difference's table as arrays, made on its first reading: np.interp would
+    # convert the tuples at every one. A slot, not a field: a copy, a pickle or a comparison
+    # leaves it out (and a copy with other values makes its own).
+    __slots__ = ("_ratio_arrays",)
+
     k_star_m_per_v: float = Field(
         description="k* of eq. 12, m of lateral offset per V of ΔU (fitted)."
     )
@@ -665,10 +670,22 @@ class Calibration(FrozenModel):
             return LateralReading(
                 delta_d_m=self.delta_d_m(reading.delta_u_v), clipped=True, in_range=False
             )
-        d = float(np.interp(q, ratios, self.ratio_offsets_m))
+        values, offsets = self._ratio_table()
+        d = float(np.interp(q, values, offsets))
         inside = ratios[0] <= q <= ratios[-1]
         clipped = reading.clipped or not inside
         return LateralReading(delta_d_m=d, clipped=clipped, in_range=not clipped)
+
+    def _ratio_table(self) -> tuple[FloatArray, FloatArray]:
+        """q's values and their offsets as arrays (made once)."""
+        arrays = getattr(self, "_ratio_arrays", None)
+        if arrays is None:
+            arrays = (
+                np.asarray(self.ratio_values, dtype=np.float64),
+                np.asarray(self.ratio_offsets_m, dtype=np.float64),
+            )
+            object.__setattr__(self, "_ratio_arrays", arrays)
+        return cast(tuple[FloatArray, FloatArray], arrays)
 
     @property
     def table_range_m(self) -> float:

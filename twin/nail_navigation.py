@@ -134,6 +134,10 @@ STANDSTILL_GRACE_S = 5.0
 #: The flattest calibration slope a table reading is weighed with, as a share of the centre's.
 MIN_SLOPE_FRACTION = 0.05
 
+#: The compiled miss watch looks up the map nails within this much more than the watch's
+#: reach; the reach itself is tested in Python's own arithmetic (math.hypot) on those.
+WATCH_MARGIN = 1.001
+
 OnLost = Literal["stop", "sweep", "continue"]
 ReadingMethod = Literal["difference", "normalised"]
 
@@ -437,6 +441,14 @@ class NailNavigation:
         self._samples: dict[int, _BarSample] = {}
         self._stamp = 0
         self._watched: dict[int, bool] = {}
+        # The map as the compiled miss watch looks it up, and what it finds: a little beyond
+        # the watch's reach (the exact test is the watch's own), at most one cell's members.
+        self._surveyed_cells, self._surveyed_members = nail_map.surveyed_grid
+        self._watch_near: FloatArray = np.zeros(
+            kernels.WATCH_NAILS + _largest_block(self._surveyed_cells)
+        )
+        self._watch_near[kernels.WATCH_BAR_OFFSET] = self._bar_offset
+        self._watch_near[kernels.WATCH_REACH2] = (WATCH_MARGIN * self._watch_radius_m) ** 2
         self._bias_estimate = 0.0
         self._scale_estimate = 0.0
         self._last_fix_odometer = 0.0
@@ -760,7 +772,20 @@ class NailNavigation:
         """At the guidance rate: the covariance brought up to date, the misses (while the
         correction is on) and the line state."""
         line = self.line
-        variance = self.fixes.across_variance(estimate.yaw, self._bar_offset)
+        # One compiled call: σ_c's variance and the map nails the estimated bar is near
+        # (:func:`twin.kernels.bar_watch`, for :meth:`_watch_for_misses`).
+        P, steps, constants = self.fixes.arrays()
+        variance = kernels.bar_watch(
+            self._watch_near,
+            P,
+            steps,
+            constants,
+            self._surveyed_cells,
+            self._surveyed_members,
+            estimate.x,
+            estimate.y,
+            estimate.yaw,
+        )
         # max(variance, 0) written out (the same pick): this runs at every guidance step.
         line.cross_sigma_m = math.sqrt(0 if variance < 0 else variance)
         if not enabled:
@@ -1018,7 +1043,13 @@ class NailNavigation:
 
     def _watch_for_misses(self, t: float, estimate: NavigationEstimate) -> None:
         """Report a map nail that the estimated bar passed within the bar's reach without a
-        reading (a nail it passes further off could not be read even on the estimate's line)."""
+        reading (a nail it passes further off could not be read even on the estimate's line);
+        the nails near the estimated bar are those :meth:`watch` has just looked up."""
+        watched = self._watched
+        near = self._watch_near
+        count = int(near[kernels.WATCH_COUNT])
+        if not count and (not watched or self._detector.in_pass):
+            return
         c = math.cos(estimate.yaw)
         s = math.sin(estimate.yaw)
         bar_x = estimate.x + self._bar_offset * c
@@ -1026,10 +1057,12 @@ class NailNavigation:
         reach = self._watch_radius_m
         leave = self._active_window
         nail_map = self._nail_map
-        watched = self._watched
-        for nail_id, nx, ny in nail_map.surveyed_near(bar_x, bar_y):
-            if nail_id not in watched and math.hypot(nx - bar_x, ny - bar_y) < reach:
-                watched[nail_id] = False
+        for row in range(kernels.WATCH_NAILS, kernels.WATCH_NAILS + count):
+            nail_id = int(near[row])
+            if nail_id not in watched:
+                nx, ny = nail_map.surveyed_position(nail_id)
+                if math.hypot(nx - bar_x, ny - bar_y) < reach:
+                    watched[nail_id] = False
         if not watched or self._detector.in_pass:
             return
         for nail_id in list(watched):
