@@ -1136,14 +1136,14 @@ def grid_block(cells: IntArray, x: float, y: float) -> tuple[int, int]:
     """The members of the nail grid's cell holding (x, y) (the nails of the 3×3 cells around
     it), as the span [first, end) of the members' rows; (0, 0) for a point in no cell, (−1, −1)
     for a point that is not finite."""
-    fx = math.floor(x / NAIL_GRID_CELL_M)
-    fy = math.floor(y / NAIL_GRID_CELL_M)
-    if not (math.isfinite(fx) and math.isfinite(fy)):
+    qx = x / NAIL_GRID_CELL_M
+    qy = y / NAIL_GRID_CELL_M
+    if not (math.isfinite(qx) and math.isfinite(qy)):
         return -1, -1
-    if abs(fx) > _FARTHEST_CELL or abs(fy) > _FARTHEST_CELL:
+    if abs(qx) > _FARTHEST_CELL or abs(qy) > _FARTHEST_CELL:
         return 0, 0
-    cx = int(fx)
-    cy = int(fy)
+    cx = math.floor(qx)
+    cy = math.floor(qy)
     count = cells.shape[0] - 1
     lo = 0
     hi = count

@@ -1,8 +1,11 @@
 """The nail map's look-ups near a point: the nails in the grid cells around it, with their
 positions."""
 
+import math
+
 import numpy as np
 
+from twin import kernels
 from twin.nails import NailMap, NailMapConfig, NailSpec
 from twin.paths import Path, PathConfig
 
@@ -32,3 +35,67 @@ def test_the_nails_near_a_point_come_with_their_positions() -> None:
         found += len(true)
     assert found > 0
     assert nails.true_near(0.55, 0.02) and nails.true_near(40.0, 40.0) == ()
+
+
+def _map_with_neighbours() -> NailMap:
+    """Nails close enough together for several to lie within the bar's reach at once."""
+    path = Path(PathConfig(preset="trapezoid"))
+    config = NailMapConfig(
+        nails=(
+            NailSpec(x_m=0.5, y_m=0.0),
+            NailSpec(x_m=0.56, y_m=0.05, misplaced_x_m=0.02),
+            NailSpec(x_m=0.62, y_m=-0.04),
+            NailSpec(x_m=0.7, y_m=0.0, removed=True),
+            NailSpec(x_m=3.0, y_m=1.0),
+            NailSpec(x_m=-0.26, y_m=-0.01),
+        )
+    )
+    return NailMap(config, path, np.random.default_rng(1))
+
+
+def test_the_compiled_look_up_finds_the_nails_under_the_bar_as_the_grid_gives_them() -> None:
+    """nails_under_bar on the map's true grid: the nails of true_near within the reach, in
+    that order, as (along, lateral) in the bar frame, the nearest's lateral offset (the first
+    at the least distance) and the nail under the bar (the last at it); none off the grid."""
+    nails = _map_with_neighbours()
+    cells, members = nails.true_grid
+    found = np.zeros((len(nails), 2))
+    near = np.zeros(kernels.NEAR_STATE)
+    offset, reach = 0.15, 0.15
+    near[kernels.NEAR_BAR_OFFSET] = offset
+    near[kernels.NEAR_REACH2] = reach * reach
+    rng = np.random.default_rng(3)
+    several = 0
+    for x, y, yaw in rng.uniform((-0.8, -0.4, -4.0), (3.5, 1.4, 4.0), size=(4000, 3)).tolist():
+        count = kernels.nails_under_bar(found, near, cells, members, x, y, yaw)
+        c, s = math.cos(yaw), math.sin(yaw)
+        bar_x, bar_y = x + offset * c, y + offset * s
+        expected: list[tuple[float, float]] = []
+        lateral, nearest_d2, under, under_d2 = math.nan, math.inf, -1, reach * reach
+        for index, nx, ny in nails.true_near(bar_x, bar_y):
+            dx, dy = nx - bar_x, ny - bar_y
+            d2 = dx * dx + dy * dy
+            if d2 <= reach * reach:
+                expected.append((c * dx + s * dy, -s * dx + c * dy))
+                if d2 < nearest_d2:
+                    nearest_d2, lateral = d2, expected[-1][1]
+                if d2 <= under_d2:
+                    under, under_d2 = index, d2
+        assert found[:count].tolist() == [list(pair) for pair in expected]
+        assert near[kernels.NEAR_UNDER] == under
+        assert near[kernels.NEAR_LATERAL] == lateral or (count == 0 and math.isnan(lateral))
+        several += count > 1
+    assert several > 0
+    assert kernels.nails_under_bar(found, near, cells, members, 500.0, -700.0, 0.0) == 0
+    assert kernels.nails_under_bar(found, near, cells, members, math.nan, 0.0, 0.0) == -1
+
+
+def test_the_compiled_grid_block_is_the_grid_cell_s_members() -> None:
+    """grid_block gives the span of members of the cell around a point: the nails, with their
+    positions, that surveyed_near lists, in its order."""
+    nails = _map_with_neighbours()
+    cells, members = nails.surveyed_grid
+    for x, y in np.random.default_rng(4).uniform(-1.0, 4.0, size=(3000, 2)).tolist():
+        first, end = kernels.grid_block(cells, x, y)
+        got = [(int(i), nx, ny) for i, nx, ny in members[first:end].tolist()]
+        assert got == list(nails.surveyed_near(x, y))
