@@ -128,8 +128,9 @@ class FixFilter:
 
     def arrays(self) -> tuple[FloatArray, FloatArray, FloatArray]:
         """P, the steps accumulated since the last flush and the constants, as the compiled
-        functions take them (:func:`twin.kernels.fix_across_variance`); P is replaced at a fix,
-        so they are taken anew for every call."""
+        functions take them (:func:`twin.kernels.fix_across_variance`). The steps and the
+        constants are the filter's for its lifetime (changed in place); P is replaced at a fix
+        (take it anew, :attr:`P`, for every call)."""
         return self.P, self._steps, self._q
 
     @staticmethod

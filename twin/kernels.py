@@ -1305,10 +1305,9 @@ def bar_read(
 
 #: The miss watch's look-up (:func:`bar_watch`): the bar's offset ahead of the axle, m, and
 #: the square of a little more than the reach within which a map nail counts as passed, m²;
-#: how many map nails the estimated bar has within that, and their indices from
-#: ``WATCH_NAILS`` on.
-WATCH_BAR_OFFSET, WATCH_REACH2, WATCH_COUNT = range(3)
-WATCH_NAILS = 3
+#: the indices of the map nails the estimated bar has within that from ``WATCH_NAILS`` on.
+WATCH_BAR_OFFSET, WATCH_REACH2 = range(2)
+WATCH_NAILS = 2
 
 
 @_compiled
@@ -1322,11 +1321,11 @@ def bar_watch(
     x: float,
     y: float,
     yaw: float,
-) -> float:
+) -> tuple[float, int]:
     """The guidance rate's watch of the estimated bar, the estimate at (x, y, yaw)
     (:meth:`twin.nail_navigation.NailNavigation.watch`): the fix filter's variance across the
-    heading at the bar (:func:`fix_across_variance`), returned, and the surveyed nails of a
-    nail grid (:func:`grid_block`) within the reach in ``w``, listed there in the grid's order
+    heading at the bar (:func:`fix_across_variance`), and how many surveyed nails of a nail
+    grid (:func:`grid_block`) lie within the reach in ``w``, listed there in the grid's order
     (the caller decides at the exact reach: the squared distance here only spares it the
     nails further off). A pose that is not finite lists none."""
     bar_offset = w[WATCH_BAR_OFFSET]
@@ -1342,8 +1341,7 @@ def bar_watch(
         if dx * dx + dy * dy < reach2:
             w[WATCH_NAILS + count] = members[row, MEMBER_INDEX]
             count += 1
-    w[WATCH_COUNT] = count
-    return variance
+    return variance, count
 
 
 # -------------------------------------------------------------------------------- metrics

@@ -479,6 +479,8 @@ class NailNavigation:
             q_heading_rad2_per_s=navigation.heading_noise_rad_per_sqrt_s**2,
             q_bias_rad2_per_s3=(navigation.gyro_bias_walk_dps_per_sqrt_s * DEG) ** 2,
         )
+        # The filter's steps and constants, for the compiled watch (its P is taken anew).
+        _P, self._fix_steps, self._fix_constants = self.fixes.arrays()
         learn = nails.drift_learning_gain if nails.heading_fix else 0.0
         scale = learn if nails.learn_scale_factor else 0.0
         heading = 1.0 if nails.heading_fix else 0.0
@@ -773,13 +775,12 @@ class NailNavigation:
         correction is on) and the line state."""
         line = self.line
         # One compiled call: σ_c's variance and the map nails the estimated bar is near
-        # (:func:`twin.kernels.bar_watch`, for :meth:`_watch_for_misses`).
-        P, steps, constants = self.fixes.arrays()
-        variance = kernels.bar_watch(
+        # (:func:`twin.kernels.bar_watch`).
+        variance, near = kernels.bar_watch(
             self._watch_near,
-            P,
-            steps,
-            constants,
+            self.fixes.P,
+            self._fix_steps,
+            self._fix_constants,
             self._surveyed_cells,
             self._surveyed_members,
             estimate.x,
@@ -790,7 +791,8 @@ class NailNavigation:
         line.cross_sigma_m = math.sqrt(0 if variance < 0 else variance)
         if not enabled:
             return
-        self._watch_for_misses(t, estimate)
+        if near or (self._watched and not self._detector.in_pass):
+            self._watch_for_misses(t, estimate, near)
         line.judge(t, estimate.pose)
 
     @property
@@ -1041,15 +1043,12 @@ class NailNavigation:
 
     # ----------------------------------------------------------------------- the misses
 
-    def _watch_for_misses(self, t: float, estimate: NavigationEstimate) -> None:
+    def _watch_for_misses(self, t: float, estimate: NavigationEstimate, count: int) -> None:
         """Report a map nail that the estimated bar passed within the bar's reach without a
         reading (a nail it passes further off could not be read even on the estimate's line);
-        the nails near the estimated bar are those :meth:`watch` has just looked up."""
+        the ``count`` nails near the estimated bar are those :meth:`watch` has just looked up."""
         watched = self._watched
         near = self._watch_near
-        count = int(near[kernels.WATCH_COUNT])
-        if not count and (not watched or self._detector.in_pass):
-            return
         c = math.cos(estimate.yaw)
         s = math.sin(estimate.yaw)
         bar_x = estimate.x + self._bar_offset * c

@@ -6,6 +6,7 @@ import math
 import numpy as np
 
 from twin import kernels
+from twin.fix_filter import FixFilter
 from twin.nails import NailMap, NailMapConfig, NailSpec
 from twin.paths import Path, PathConfig
 
@@ -99,3 +100,36 @@ def test_the_compiled_grid_block_is_the_grid_cell_s_members() -> None:
         first, end = kernels.grid_block(cells, x, y)
         got = [(int(i), nx, ny) for i, nx, ny in members[first:end].tolist()]
         assert got == list(nails.surveyed_near(x, y))
+
+
+def test_the_compiled_watch_gives_the_variance_at_the_bar_and_the_nails_near_it() -> None:
+    """bar_watch: the fix filter's variance across the heading at the bar, and the surveyed
+    nails of surveyed_near within a little more than the reach (every one within it), in that
+    order."""
+    nails = _map_with_neighbours()
+    cells, members = nails.surveyed_grid
+    offset, reach = 0.15, 0.03
+    w = np.zeros(kernels.WATCH_NAILS + len(nails))
+    w[kernels.WATCH_BAR_OFFSET] = offset
+    w[kernels.WATCH_REACH2] = (1.001 * reach) ** 2
+    fixes = FixFilter((0.01, 0.02, 0.003, 0.001, 0.01), 4e-6, 2.5e-7, 2.5e-7, 1e-6)
+    _P, steps, constants = fixes.arrays()
+    rng = np.random.default_rng(5)
+    listed = 0
+    for x, y, yaw in rng.uniform((-0.5, -0.2, -4.0), (1.0, 0.2, 4.0), size=(4000, 3)).tolist():
+        fixes.step(0.003, 0.01, 0.001, yaw)
+        # The steps flushed by bar_watch: P as across_variance would have flushed it.
+        reference = fixes.P.copy()
+        kernels.fix_flush(reference, steps.copy(), constants)
+        expected_variance = kernels.across_variance(reference, yaw, offset)
+        variance, count = kernels.bar_watch(w, fixes.P, steps, constants, cells, members, x, y, yaw)
+        assert variance == expected_variance
+        bar_x, bar_y = x + offset * math.cos(yaw), y + offset * math.sin(yaw)
+        ids = [int(i) for i in w[kernels.WATCH_NAILS : kernels.WATCH_NAILS + count]]
+        around = [i for i, nx, ny in nails.surveyed_near(bar_x, bar_y)]
+        assert ids == [i for i in around if i in ids]
+        for index, nx, ny in nails.surveyed_near(bar_x, bar_y):
+            if math.hypot(nx - bar_x, ny - bar_y) < reach:
+                assert index in ids
+        listed += count
+    assert listed > 0
