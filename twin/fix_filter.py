@@ -103,9 +103,10 @@ class FixFilter:
         self._q[kernels.FIX_Q_HEADING] = q_heading_rad2_per_s
         self._q[kernels.FIX_Q_BIAS] = q_bias_rad2_per_s3
         self._steps: FloatArray = np.zeros(kernels.FIX_STEPS)
-        # Nothing to apply yet: this loads the compiled flush (from numba's cache, or compiles
-        # it) with the filter, not at the first fix in the middle of a run.
+        # Nothing to apply yet: this loads the compiled flush and variance (from numba's cache,
+        # or compiles them) with the filter, not at the first fix in the middle of a run.
         self.flush()
+        self.across_variance(0.0, 0.0)
 
     def mark_fix(self) -> None:
         """A fix was applied: a drift change is counted from here."""

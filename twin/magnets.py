@@ -417,6 +417,9 @@ class SensorBar:
         p[kernels.BAR_TOP] = float(2**config.adc_bits - 1)
         self._p: FloatArray = p
         self._sample: FloatArray = np.zeros(kernels.READ_STATE)
+        # A sample of no nail and no noise: this loads the compiled reading with the bar, not
+        # at the first nail in the middle of a run.
+        kernels.bar_read(self._sample, p, np.zeros((0, 2)), 0, 0.0, 0.0, 0.0, 0.0)
 
     def over_nail(self, moment_scale: float, height_offset_m: float) -> None:
         """The nail in reach from now on: its moment over the configured one and how much

@@ -481,6 +481,22 @@ class NailNavigation:
         )
         # The filter's steps and constants, for the compiled watch (its P is taken anew).
         _P, self._fix_steps, self._fix_constants = self.fixes.arrays()
+        # Both look-ups once, at the origin (nothing is kept of them): this loads them with the
+        # correction, not at the first nail or watch in the middle of a run.
+        kernels.nails_under_bar(
+            self._found, self._near, self._true_cells, self._true_members, 0.0, 0.0, 0.0
+        )
+        kernels.bar_watch(
+            self._watch_near,
+            self.fixes.P,
+            self._fix_steps,
+            self._fix_constants,
+            self._surveyed_cells,
+            self._surveyed_members,
+            0.0,
+            0.0,
+            0.0,
+        )
         learn = nails.drift_learning_gain if nails.heading_fix else 0.0
         scale = learn if nails.learn_scale_factor else 0.0
         heading = 1.0 if nails.heading_fix else 0.0
