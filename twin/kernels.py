@@ -1107,6 +1107,9 @@ NAIL_GRID_CELL_M = 0.25
 #: the 3×3 cells around each cell one after the other.
 GRID_CELL_X, GRID_CELL_Y, GRID_FIRST = range(3)
 MEMBER_INDEX, MEMBER_X, MEMBER_Y = range(3)
+#: Where nails differ in strength or in the floor's height at them, each member also carries
+#: what the sensor bar's field constants are over it (:data:`BAR_FIELD_K`, :data:`BAR_H2`).
+MEMBER_FIELD_K, MEMBER_H2 = range(3, 5)
 #: The look-up of the nails within the bar's reach (:func:`nails_under_bar`): the bar's
 #: offset ahead of the axle and its reach squared, m and m²; what it found: the lateral offset
 #: of the nearest in the bar frame (NaN without any), m, and the index of the nail under the
@@ -1165,6 +1168,7 @@ def nails_under_bar(
     near: FloatArray,
     cells: IntArray,
     members: FloatArray,
+    bar: FloatArray,
     x: float,
     y: float,
     yaw: float,
@@ -1174,7 +1178,9 @@ def nails_under_bar(
     ``near`` (:meth:`twin.nail_navigation.NailNavigation._nails_under_bar`): their (along,
     lateral) in the bar frame as the first rows of ``found``; how many (−1 for a pose that is
     not finite). The nearest is the first at the least distance, the nail under the bar the
-    last."""
+    last; where the members carry the bar's field constants over each nail, the bar's
+    (``bar``, :func:`bar_read`'s constants) are set to those of the nail under it
+    (:meth:`twin.magnets.SensorBar.over_nail`)."""
     bar_offset = near[NEAR_BAR_OFFSET]
     reach2 = near[NEAR_REACH2]
     c = math.cos(yaw)
@@ -1187,6 +1193,7 @@ def nails_under_bar(
     nearest_lateral = math.nan
     under = -1.0
     under_d2 = reach2
+    under_row = 0
     for row in range(first, end):
         dx = members[row, MEMBER_X] - bar_x
         dy = members[row, MEMBER_Y] - bar_y
@@ -1202,8 +1209,12 @@ def nails_under_bar(
             if d2 <= under_d2:
                 under = members[row, MEMBER_INDEX]
                 under_d2 = d2
+                under_row = row
     near[NEAR_LATERAL] = nearest_lateral
     near[NEAR_UNDER] = under
+    if count > 0 and members.shape[1] > MEMBER_H2:
+        bar[BAR_FIELD_K] = members[under_row, MEMBER_FIELD_K]
+        bar[BAR_H2] = members[under_row, MEMBER_H2]
     return -1 if first < 0 else count
 
 

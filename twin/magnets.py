@@ -424,14 +424,26 @@ class SensorBar:
     def over_nail(self, moment_scale: float, height_offset_m: float) -> None:
         """The nail in reach from now on: its moment over the configured one and how much
         farther than nominal the sensors pass over it, m (see the module's docstring)."""
+        p = self._p
+        p[kernels.BAR_FIELD_K], p[kernels.BAR_H2] = self.field_constants(
+            moment_scale, height_offset_m
+        )
+
+    def field_constants(self, moment_scale: float, height_offset_m: float) -> tuple[float, float]:
+        """What :meth:`over_nail` sets for such a nail: the field constant μ0·m/4π in gauss·m³
+        and the squared height of the sensors over its dipole, m²."""
         depth = self._depth + height_offset_m
         if depth < MIN_DIPOLE_DEPTH_M:
             depth = MIN_DIPOLE_DEPTH_M
-        p = self._p
-        p[kernels.BAR_FIELD_K] = (
-            MU0_OVER_4PI * (self.config.moment_am2 * moment_scale) * GAUSS_PER_TESLA
-        )
-        p[kernels.BAR_H2] = depth * depth
+        return MU0_OVER_4PI * (
+            self.config.moment_am2 * moment_scale
+        ) * GAUSS_PER_TESLA, depth * depth
+
+    @property
+    def params(self) -> FloatArray:
+        """The bar's constants and the nail in reach, as the compiled reading takes them
+        (:func:`twin.kernels.bar_read`; the array is the bar's for its lifetime)."""
+        return self._p
 
     def true_fields_gauss(
         self, nail_offsets_body: npt.ArrayLike, moments_am2: npt.ArrayLike | None = None

@@ -414,15 +414,23 @@ class NailNavigation:
         self._nav = navigation
         self._nail_map = nail_map
         self._bar = bar
-        # The bar is told the nail in reach only when nails differ from the configured one.
-        self._nails_vary = nail_map.varies
         self._read_noise = read_noise
         self._calibration = calibration
         self._detector = NailDetector.from_config(magnets)
         self._bar_offset = magnets.bar_forward_offset_m
         # The nails in the floor as the compiled look-up takes them, and what it finds: at most
         # the members of one grid cell.
-        self._true_cells, self._true_members = nail_map.true_grid
+        self._true_cells, members = nail_map.true_grid
+        if nail_map.varies:
+            # The bar sees the strength and the floor's height of the nail nearest to it: the
+            # look-up sets the bar's field constants to that nail's (SensorBar.over_nail).
+            fields = [
+                bar.field_constants(*nail_map.nail_properties(int(index)))
+                for index in members[:, kernels.MEMBER_INDEX].tolist()
+            ]
+            members = np.column_stack((members, np.array(fields, dtype=np.float64).reshape(-1, 2)))
+        self._true_members: FloatArray = np.ascontiguousarray(members)
+        self._bar_params = bar.params
         self._found: FloatArray = np.zeros((max(_largest_block(self._true_cells), 1), 2))
         self._near: FloatArray = np.zeros(kernels.NEAR_STATE)
         self._near[kernels.NEAR_BAR_OFFSET] = self._bar_offset
@@ -484,7 +492,14 @@ class NailNavigation:
         # Both look-ups once, at the origin (nothing is kept of them): this loads them with the
         # correction, not at the first nail or watch in the middle of a run.
         kernels.nails_under_bar(
-            self._found, self._near, self._true_cells, self._true_members, 0.0, 0.0, 0.0
+            self._found,
+            self._near,
+            self._true_cells,
+            np.zeros((0, 3)),
+            self._bar_params,
+            0.0,
+            0.0,
+            0.0,
         )
         kernels.bar_watch(
             self._watch_near,
@@ -759,9 +774,6 @@ class NailNavigation:
                 self._on_pass(finished, t, estimate)
             return
         bar = self._bar
-        if self._nails_vary:
-            # The bar sees the strength and the floor's height of the nail nearest to it.
-            bar.over_nail(*self._nail_map.nail_properties(int(self._near[kernels.NEAR_UNDER])))
         noise = self._read_noise
         total = bar.sample_near(self._found, count, noise.next(), noise.next())
         self._stamp += 1
@@ -843,6 +855,7 @@ class NailNavigation:
             self._near,
             self._true_cells,
             self._true_members,
+            self._bar_params,
             x,
             y,
             yaw,

@@ -57,9 +57,13 @@ def _map_with_neighbours() -> NailMap:
 def test_the_compiled_look_up_finds_the_nails_under_the_bar_as_the_grid_gives_them() -> None:
     """nails_under_bar on the map's true grid: the nails of true_near within the reach, in
     that order, as (along, lateral) in the bar frame, the nearest's lateral offset (the first
-    at the least distance) and the nail under the bar (the last at it); none off the grid."""
+    at the least distance) and the nail under the bar (the last at it), the bar's field
+    constants set to those its member carries; none off the grid."""
     nails = _map_with_neighbours()
     cells, members = nails.true_grid
+    indices = members[:, kernels.MEMBER_INDEX]
+    members = np.column_stack((members, 10.0 + indices, 20.0 + indices))
+    bar = np.zeros(kernels.BAR_PARAMS)
     found = np.zeros((len(nails), 2))
     near = np.zeros(kernels.NEAR_STATE)
     offset, reach = 0.15, 0.15
@@ -68,7 +72,8 @@ def test_the_compiled_look_up_finds_the_nails_under_the_bar_as_the_grid_gives_th
     rng = np.random.default_rng(3)
     several = 0
     for x, y, yaw in rng.uniform((-0.8, -0.4, -4.0), (3.5, 1.4, 4.0), size=(4000, 3)).tolist():
-        count = kernels.nails_under_bar(found, near, cells, members, x, y, yaw)
+        bar[kernels.BAR_FIELD_K] = bar[kernels.BAR_H2] = -1.0
+        count = kernels.nails_under_bar(found, near, cells, members, bar, x, y, yaw)
         c, s = math.cos(yaw), math.sin(yaw)
         bar_x, bar_y = x + offset * c, y + offset * s
         expected: list[tuple[float, float]] = []
@@ -84,11 +89,15 @@ def test_the_compiled_look_up_finds_the_nails_under_the_bar_as_the_grid_gives_th
                     under, under_d2 = index, d2
         assert found[:count].tolist() == [list(pair) for pair in expected]
         assert near[kernels.NEAR_UNDER] == under
+        if count:
+            assert (bar[kernels.BAR_FIELD_K], bar[kernels.BAR_H2]) == (10.0 + under, 20.0 + under)
+        else:
+            assert bar[kernels.BAR_FIELD_K] == bar[kernels.BAR_H2] == -1.0
         assert near[kernels.NEAR_LATERAL] == lateral or (count == 0 and math.isnan(lateral))
         several += count > 1
     assert several > 0
-    assert kernels.nails_under_bar(found, near, cells, members, 500.0, -700.0, 0.0) == 0
-    assert kernels.nails_under_bar(found, near, cells, members, math.nan, 0.0, 0.0) == -1
+    assert kernels.nails_under_bar(found, near, cells, members, bar, 500.0, -700.0, 0.0) == 0
+    assert kernels.nails_under_bar(found, near, cells, members, bar, math.nan, 0.0, 0.0) == -1
 
 
 def test_the_compiled_grid_block_is_the_grid_cell_s_members() -> None:
