@@ -25,6 +25,11 @@ numba lacks and this module provides (:func:`_remainder_overload`). The one fuse
 filter's, which sums its matrix products as the BLAS behind numpy does (:func:`_product`).
 Keeping every compiled function in this one module keeps numba's cache, which is kept per
 source file, from holding one compiled against an older version of another.
+
+The nail correction's reading is compiled too: the look-up of the nails under the sensor bar
+in the nail map's grid (:class:`~twin.nails.NailMap` lays its grid out as arrays), the bar's
+two fields and output chain (:class:`~twin.magnets.SensorBar` keeps its constants in one), and
+the guidance rate's watch of the estimated bar (σ across the path and the map nails near it).
 """
 
 import math

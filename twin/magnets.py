@@ -435,9 +435,8 @@ class SensorBar:
         depth = self._depth + height_offset_m
         if depth < MIN_DIPOLE_DEPTH_M:
             depth = MIN_DIPOLE_DEPTH_M
-        return MU0_OVER_4PI * (
-            self.config.moment_am2 * moment_scale
-        ) * GAUSS_PER_TESLA, depth * depth
+        field_k = MU0_OVER_4PI * (self.config.moment_am2 * moment_scale) * GAUSS_PER_TESLA
+        return field_k, depth * depth
 
     @property
     def params(self) -> FloatArray:

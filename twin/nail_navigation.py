@@ -489,17 +489,18 @@ class NailNavigation:
         )
         # The filter's steps and constants, for the compiled watch (its P is taken anew).
         _P, self._fix_steps, self._fix_constants = self.fixes.arrays()
-        # Both look-ups once, at the origin (nothing is kept of them): this loads them with the
-        # correction, not at the first nail or watch in the middle of a run.
+        # Both look-ups once, of a pose that is not finite (they find nothing and change
+        # nothing): this loads them with the correction, not at the first nail or watch in the
+        # middle of a run.
         kernels.nails_under_bar(
             self._found,
             self._near,
             self._true_cells,
-            np.zeros((0, 3)),
+            self._true_members,
             self._bar_params,
-            0.0,
-            0.0,
-            0.0,
+            math.nan,
+            math.nan,
+            math.nan,
         )
         kernels.bar_watch(
             self._watch_near,
@@ -508,9 +509,9 @@ class NailNavigation:
             self._fix_constants,
             self._surveyed_cells,
             self._surveyed_members,
-            0.0,
-            0.0,
-            0.0,
+            math.nan,
+            math.nan,
+            math.nan,
         )
         learn = nails.drift_learning_gain if nails.heading_fix else 0.0
         scale = learn if nails.learn_scale_factor else 0.0
