@@ -1106,7 +1106,7 @@ def fix_across_variance(
 #: Side of the cells of the nail map's lookup grid, m (:class:`~twin.nails.NailMap`): larger
 #: than the sensor bar's reach, so that the 3×3 cells around a point hold every nail within it.
 NAIL_GRID_CELL_M = 0.25
-#: A nail grid laid out for :func:`grid_block` (:meth:`twin.nails.NailMap.grid_arrays`): the
+#: A nail grid laid out for :func:`grid_block` (:attr:`twin.nails.NailMap.true_grid`): the
 #: cells in increasing (x, y) order as rows of (cell x, cell y, first member), one more row
 #: whose first member ends the last block; and the members, (index, x, y) each, the nails of
 #: the 3×3 cells around each cell one after the other.
@@ -1180,7 +1180,7 @@ def nails_under_bar(
 ) -> int:
     """The nails within the bar's reach of the bar ahead of the axle at (x, y, yaw), from a
     nail grid (:func:`grid_block`), with the bar's offset and reach and what was found in
-    ``near`` (:meth:`twin.nail_navigation.NailNavigation._nails_under_bar`): their (along,
+    ``near`` (:meth:`twin.nail_navigation.NailNavigation.update`): their (along,
     lateral) in the bar frame as the first rows of ``found``; how many (−1 for a pose that is
     not finite). The nearest is the first at the least distance, the nail under the bar the
     last; where the members carry the bar's field constants over each nail, the bar's

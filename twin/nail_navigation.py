@@ -487,7 +487,8 @@ class NailNavigation:
             q_heading_rad2_per_s=navigation.heading_noise_rad_per_sqrt_s**2,
             q_bias_rad2_per_s3=(navigation.gyro_bias_walk_dps_per_sqrt_s * DEG) ** 2,
         )
-        # The filter's steps and constants, for the compiled watch (its P is taken anew).
+        # The filter's steps and constants, for the compiled step and watch (its P is taken
+        # anew).
         _P, self._fix_steps, self._fix_constants = self.fixes.arrays()
         # Both look-ups once, of a pose that is not finite (they find nothing and change
         # nothing): this loads them with the correction, not at the first nail or watch in the
@@ -591,8 +592,12 @@ class NailNavigation:
     # ------------------------------------------------------------------------- stepping
 
     def step(self, distance_m: float, dt_s: float, gyro_turn_rad: float, yaw_rad: float) -> None:
-        """One navigation step of the estimate: its covariance grows."""
-        self.fixes.step(distance_m, dt_s, gyro_turn_rad, yaw_rad)
+        """One navigation step of the estimate: its covariance grows
+        (:meth:`~twin.fix_filter.FixFilter.step`, called compiled on the filter's arrays: this
+        runs at every navigation step)."""
+        kernels.fix_step(
+            self._fix_steps, self._fix_constants, distance_m, dt_s, gyro_turn_rad, yaw_rad
+        )
 
     def turn_step(
         self,
@@ -766,10 +771,28 @@ class NailNavigation:
         estimate: NavigationEstimate,
         odometer_m: float,
     ) -> None:
-        """Read the bar at the true pose; at the end of a pass, weigh it and fix ``estimate``."""
-        count = self._nails_under_bar(truth)
+        """Read the bar at the true pose; at the end of a pass, weigh it and fix ``estimate``.
+
+        The nails within the bar's reach at the true pose are looked up in one compiled call
+        (:func:`twin.kernels.nails_under_bar`): their (along, lateral) in the bar frame are the
+        first rows of ``_found``, the lateral offset of the nearest (NaN without any) and the
+        index of the nearest by :meth:`~twin.nails.NailMap.nail_under` (−1 without any) are in
+        ``_near``, and the bar's field constants are that nail's."""
+        x, y, yaw = truth.xy_yaw
+        count = kernels.nails_under_bar(
+            self._found,
+            self._near,
+            self._true_cells,
+            self._true_members,
+            self._bar_params,
+            x,
+            y,
+            yaw,
+        )
         detector = self._detector
-        if not count:
+        if count <= 0:
+            if count < 0:
+                raise ValueError(f"the true pose is not finite: ({x}, {y}, {yaw})")
             finished = detector.flush()
             if finished is not None:
                 self._on_pass(finished, t, estimate)
@@ -843,27 +866,6 @@ class NailNavigation:
         return self.line.take_events()
 
     # --------------------------------------------------------------------- the reading
-
-    def _nails_under_bar(self, truth: VehicleTruth) -> int:
-        """How many nails lie within the bar's reach at the true pose; their (along, lateral)
-        in the bar frame are the first rows of ``_found``, the lateral offset of the nearest
-        (NaN without any) and the index of the nearest by
-        :meth:`~twin.nails.NailMap.nail_under` (−1 without any) are in ``_near``
-        (:func:`twin.kernels.nails_under_bar`)."""
-        x, y, yaw = truth.xy_yaw
-        count = kernels.nails_under_bar(
-            self._found,
-            self._near,
-            self._true_cells,
-            self._true_members,
-            self._bar_params,
-            x,
-            y,
-            yaw,
-        )
-        if count < 0:
-            raise ValueError(f"the true pose is not finite: ({x}, {y}, {yaw})")
-        return count
 
     def _choose_reading(self, nail_pass: NailPass) -> tuple[_BarSample, LateralReading] | None:
         """The reading of a pass to fix by: over the nail along the track, or at the bar's
