@@ -103,9 +103,10 @@ class FixFilter:
         self._q[kernels.FIX_Q_HEADING] = q_heading_rad2_per_s
         self._q[kernels.FIX_Q_BIAS] = q_bias_rad2_per_s3
         self._steps: FloatArray = np.zeros(kernels.FIX_STEPS)
-        # Nothing to apply yet: this loads the compiled flush (from numba's cache, or compiles
-        # it) with the filter, not at the first fix in the middle of a run.
+        # Nothing to apply yet: this loads the compiled flush and variance (from numba's cache,
+        # or compiles them) with the filter, not at the first fix in the middle of a run.
         self.flush()
+        self.across_variance(0.0, 0.0)
 
     def mark_fix(self) -> None:
         """A fix was applied: a drift change is counted from here."""
@@ -125,6 +126,13 @@ class FixFilter:
         """Variance of a point ``lever_m`` ahead of the axle, across the heading ``yaw_rad``,
         m² (the sensor bar's, with the bar's offset as the lever)."""
         return kernels.fix_across_variance(self.P, self._steps, self._q, yaw_rad, lever_m)
+
+    def arrays(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """P, the steps accumulated since the last flush and the constants, as the compiled
+        functions take them (:func:`twin.kernels.fix_across_variance`). The steps and the
+        constants are the filter's for its lifetime (changed in place); P is replaced at a fix
+        (take it anew, :attr:`P`, for every call)."""
+        return self.P, self._steps, self._q
 
     @staticmethod
     def across_row(yaw_rad: float, lever_m: float) -> FloatArray:

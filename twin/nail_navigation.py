@@ -74,6 +74,7 @@ import numpy as np
 import numpy.typing as npt
 from pydantic import Field
 
+from twin import kernels
 from twin.fix_filter import EX, EY, HEADING, SCALE, FixFilter, FixUpdate
 from twin.frozen import FrozenModel
 from twin.line_watch import STANDSTILL, LineWatch
@@ -132,6 +133,10 @@ REST_SETTLE_S = 0.3
 STANDSTILL_GRACE_S = 5.0
 #: The flattest calibration slope a table reading is weighed with, as a share of the centre's.
 MIN_SLOPE_FRACTION = 0.05
+
+#: The compiled miss watch looks up the map nails within this much more than the watch's
+#: reach; the reach itself is tested in Python's own arithmetic (math.hypot) on those.
+WATCH_MARGIN = 1.001
 
 OnLost = Literal["stop", "sweep", "continue"]
 ReadingMethod = Literal["difference", "normalised"]
@@ -409,13 +414,27 @@ class NailNavigation:
         self._nav = navigation
         self._nail_map = nail_map
         self._bar = bar
-        # The bar is told the nail in reach only when nails differ from the configured one.
-        self._nails_vary = nail_map.varies
         self._read_noise = read_noise
         self._calibration = calibration
         self._detector = NailDetector.from_config(magnets)
         self._bar_offset = magnets.bar_forward_offset_m
-        self._bar_reach2 = magnets.active_window_m**2
+        # The nails in the floor as the compiled look-up takes them, and what it finds: at most
+        # the members of one grid cell.
+        self._true_cells, members = nail_map.true_grid
+        if nail_map.varies:
+            # The bar sees the strength and the floor's height of the nail nearest to it: the
+            # look-up sets the bar's field constants to that nail's (SensorBar.over_nail).
+            fields = [
+                bar.field_constants(*nail_map.nail_properties(int(index)))
+                for index in members[:, kernels.MEMBER_INDEX].tolist()
+            ]
+            members = np.column_stack((members, np.array(fields, dtype=np.float64).reshape(-1, 2)))
+        self._true_members: FloatArray = np.ascontiguousarray(members)
+        self._bar_params = bar.params
+        self._found: FloatArray = np.zeros((max(_largest_block(self._true_cells), 1), 2))
+        self._near: FloatArray = np.zeros(kernels.NEAR_STATE)
+        self._near[kernels.NEAR_BAR_OFFSET] = self._bar_offset
+        self._near[kernels.NEAR_REACH2] = magnets.active_window_m**2
         self._active_window = magnets.active_window_m
         self._normalised = navigation.reading == "normalised" and calibration.ratio_range_m > 0.0
         self.reach_m = (
@@ -430,6 +449,14 @@ class NailNavigation:
         self._samples: dict[int, _BarSample] = {}
         self._stamp = 0
         self._watched: dict[int, bool] = {}
+        # The map as the compiled miss watch looks it up, and what it finds: a little beyond
+        # the watch's reach (the exact test is the watch's own), at most one cell's members.
+        self._surveyed_cells, self._surveyed_members = nail_map.surveyed_grid
+        self._watch_near: FloatArray = np.zeros(
+            kernels.WATCH_NAILS + _largest_block(self._surveyed_cells)
+        )
+        self._watch_near[kernels.WATCH_BAR_OFFSET] = self._bar_offset
+        self._watch_near[kernels.WATCH_REACH2] = (WATCH_MARGIN * self._watch_radius_m) ** 2
         self._bias_estimate = 0.0
         self._scale_estimate = 0.0
         self._last_fix_odometer = 0.0
@@ -459,6 +486,33 @@ class NailNavigation:
             q_across_m2_per_m=navigation.odometry_across_sigma_m_per_sqrt_m**2,
             q_heading_rad2_per_s=navigation.heading_noise_rad_per_sqrt_s**2,
             q_bias_rad2_per_s3=(navigation.gyro_bias_walk_dps_per_sqrt_s * DEG) ** 2,
+        )
+        # The filter's steps and constants, for the compiled step and watch (its P is taken
+        # anew).
+        _P, self._fix_steps, self._fix_constants = self.fixes.arrays()
+        # Both look-ups once, of a pose that is not finite (they find nothing and change
+        # nothing): this loads them with the correction, not at the first nail or watch in the
+        # middle of a run.
+        kernels.nails_under_bar(
+            self._found,
+            self._near,
+            self._true_cells,
+            self._true_members,
+            self._bar_params,
+            math.nan,
+            math.nan,
+            math.nan,
+        )
+        kernels.bar_watch(
+            self._watch_near,
+            self.fixes.P,
+            self._fix_steps,
+            self._fix_constants,
+            self._surveyed_cells,
+            self._surveyed_members,
+            math.nan,
+            math.nan,
+            math.nan,
         )
         learn = nails.drift_learning_gain if nails.heading_fix else 0.0
         scale = learn if nails.learn_scale_factor else 0.0
@@ -538,8 +592,12 @@ class NailNavigation:
     # ------------------------------------------------------------------------- stepping
 
     def step(self, distance_m: float, dt_s: float, gyro_turn_rad: float, yaw_rad: float) -> None:
-        """One navigation step of the estimate: its covariance grows."""
-        self.fixes.step(distance_m, dt_s, gyro_turn_rad, yaw_rad)
+        """One navigation step of the estimate: its covariance grows
+        (:meth:`~twin.fix_filter.FixFilter.step`, called compiled on the filter's arrays: this
+        runs at every navigation step)."""
+        kernels.fix_step(
+            self._fix_steps, self._fix_constants, distance_m, dt_s, gyro_turn_rad, yaw_rad
+        )
 
     def turn_step(
         self,
@@ -713,28 +771,53 @@ class NailNavigation:
         estimate: NavigationEstimate,
         odometer_m: float,
     ) -> None:
-        """Read the bar at the true pose; at the end of a pass, weigh it and fix ``estimate``."""
-        near, nearest_lateral, under = self._nails_under_bar(truth)
+        """Read the bar at the true pose; at the end of a pass, weigh it and fix ``estimate``.
+
+        The nails within the bar's reach at the true pose are looked up in one compiled call
+        (:func:`twin.kernels.nails_under_bar`): their (along, lateral) in the bar frame are the
+        first rows of ``_found``, the lateral offset of the nearest (NaN without any) and the
+        index of the nearest by :meth:`~twin.nails.NailMap.nail_under` (−1 without any) are in
+        ``_near``, and the bar's field constants are that nail's."""
+        x, y, yaw = truth.xy_yaw
+        count = kernels.nails_under_bar(
+            self._found,
+            self._near,
+            self._true_cells,
+            self._true_members,
+            self._bar_params,
+            x,
+            y,
+            yaw,
+        )
         detector = self._detector
-        if not near:
+        if count <= 0:
+            if count < 0:
+                raise ValueError(f"the true pose is not finite: ({x}, {y}, {yaw})")
             finished = detector.flush()
             if finished is not None:
                 self._on_pass(finished, t, estimate)
             return
-        if self._nails_vary:
-            # The bar sees the strength and the floor's height of the nail nearest to it.
-            self._bar.over_nail(*self._nail_map.nail_properties(under))
+        bar = self._bar
         noise = self._read_noise
-        reading = self._bar.read_near(near, noise.next(), noise.next())
+        total = bar.sample_near(self._found, count, noise.next(), noise.next())
         self._stamp += 1
-        stamp = self._stamp
         in_pass = detector.in_pass
+        if not in_pass and not total > detector.threshold_gauss:
+            # Outside a pass a reading that starts none is neither kept nor looked at again.
+            return
+        reading = bar.last_reading()
+        stamp = self._stamp
         finished = detector.update(reading, float(stamp))
         # A reading is kept while a pass lasts: the one that starts it, those within it and
         # the one that ends it (outside a pass nothing is kept).
         if in_pass or detector.in_pass:
             self._samples[stamp] = _BarSample(
-                estimate.x, estimate.y, estimate.yaw, odometer_m, nearest_lateral, reading
+                estimate.x,
+                estimate.y,
+                estimate.yaw,
+                odometer_m,
+                self._near.item(kernels.NEAR_LATERAL),
+                reading,
             )
         if finished is not None:
             self._on_pass(finished, t, estimate)
@@ -743,12 +826,25 @@ class NailNavigation:
         """At the guidance rate: the covariance brought up to date, the misses (while the
         correction is on) and the line state."""
         line = self.line
-        variance = self.fixes.across_variance(estimate.yaw, self._bar_offset)
+        # One compiled call: σ_c's variance and the map nails the estimated bar is near
+        # (:func:`twin.kernels.bar_watch`).
+        variance, near = kernels.bar_watch(
+            self._watch_near,
+            self.fixes.P,
+            self._fix_steps,
+            self._fix_constants,
+            self._surveyed_cells,
+            self._surveyed_members,
+            estimate.x,
+            estimate.y,
+            estimate.yaw,
+        )
         # max(variance, 0) written out (the same pick): this runs at every guidance step.
         line.cross_sigma_m = math.sqrt(0 if variance < 0 else variance)
         if not enabled:
             return
-        self._watch_for_misses(t, estimate)
+        if near or (self._watched and not self._detector.in_pass):
+            self._watch_for_misses(t, estimate, near)
         line.judge(t, estimate.pose)
 
     @property
@@ -770,36 +866,6 @@ class NailNavigation:
         return self.line.take_events()
 
     # --------------------------------------------------------------------- the reading
-
-    def _nails_under_bar(self, truth: VehicleTruth) -> tuple[list[tuple[float, float]], float, int]:
-        """The nails within the bar's reach at the true pose, as (along, lateral) in the bar
-        frame, the lateral offset of the nearest (NaN without any), m, and the index of the
-        nearest by :meth:`~twin.nails.NailMap.nail_under` (−1 without any)."""
-        x, y, yaw = truth.xy_yaw
-        c = math.cos(yaw)
-        s = math.sin(yaw)
-        bar_x = x + self._bar_offset * c
-        bar_y = y + self._bar_offset * s
-        # Most samples have no nail in reach; the check in plain floats spares the array work
-        # of a reading.
-        reach2 = self._bar_reach2
-        near: list[tuple[float, float]] = []
-        nearest_d2 = math.inf
-        nearest_lateral = math.nan
-        under = -1
-        under_d2 = reach2
-        for index, nx, ny in self._nail_map.true_near(bar_x, bar_y):
-            dx = nx - bar_x
-            dy = ny - bar_y
-            d2 = dx * dx + dy * dy
-            if d2 <= reach2:
-                lateral = -s * dx + c * dy
-                near.append((c * dx + s * dy, lateral))
-                if d2 < nearest_d2:
-                    nearest_d2, nearest_lateral = d2, lateral
-                if d2 <= under_d2:
-                    under, under_d2 = index, d2
-        return near, nearest_lateral, under
 
     def _choose_reading(self, nail_pass: NailPass) -> tuple[_BarSample, LateralReading] | None:
         """The reading of a pass to fix by: over the nail along the track, or at the bar's
@@ -1009,9 +1075,12 @@ class NailNavigation:
 
     # ----------------------------------------------------------------------- the misses
 
-    def _watch_for_misses(self, t: float, estimate: NavigationEstimate) -> None:
+    def _watch_for_misses(self, t: float, estimate: NavigationEstimate, count: int) -> None:
         """Report a map nail that the estimated bar passed within the bar's reach without a
-        reading (a nail it passes further off could not be read even on the estimate's line)."""
+        reading (a nail it passes further off could not be read even on the estimate's line);
+        the ``count`` nails near the estimated bar are those :meth:`watch` has just looked up."""
+        watched = self._watched
+        near = self._watch_near
         c = math.cos(estimate.yaw)
         s = math.sin(estimate.yaw)
         bar_x = estimate.x + self._bar_offset * c
@@ -1019,10 +1088,12 @@ class NailNavigation:
         reach = self._watch_radius_m
         leave = self._active_window
         nail_map = self._nail_map
-        watched = self._watched
-        for nail_id, nx, ny in nail_map.surveyed_near(bar_x, bar_y):
-            if nail_id not in watched and math.hypot(nx - bar_x, ny - bar_y) < reach:
-                watched[nail_id] = False
+        for row in range(kernels.WATCH_NAILS, kernels.WATCH_NAILS + count):
+            nail_id = int(near[row])
+            if nail_id not in watched:
+                nx, ny = nail_map.surveyed_position(nail_id)
+                if math.hypot(nx - bar_x, ny - bar_y) < reach:
+                    watched[nail_id] = False
         if not watched or self._detector.in_pass:
             return
         for nail_id in list(watched):
@@ -1286,6 +1357,13 @@ def _table_error_variance(
         spread = true_offsets(1.0, height_sigma_m) - true_offsets(1.0, -height_sigma_m)
         variance += (0.5 * spread) ** 2
     return offsets, variance
+
+
+def _largest_block(cells: npt.NDArray[np.int64]) -> int:
+    """The most members any cell of a nail grid has (:func:`twin.kernels.grid_block`)."""
+    if cells.shape[0] < 2:
+        return 0
+    return int(np.max(np.diff(cells[:, kernels.GRID_FIRST])))
 
 
 def _detection_range(bar: SensorBar, magnets: MagnetConfig, start_m: float) -> float:
