@@ -1824,12 +1824,6 @@ def bar_output(out: FloatArray, p: FloatArray, f1: float, f2: float) -> float:
 
 
 @_uncounted
-def bar_output_chain(out: FloatArray, p: FloatArray, f1: float, f2: float) -> float:
-    """:func:`bar_output`, for a caller in Python."""
-    return bar_output(out, p, f1, f2)
-
-
-@_uncounted
 def bar_read(
     out: FloatArray,
     p: FloatArray,

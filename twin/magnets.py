@@ -518,7 +518,7 @@ class SensorBar:
     def _output(self, f1: float, f2: float) -> BarReading:
         """Clip each channel at the field range, then the output chain and the ADC
         (:func:`twin.kernels.bar_output`)."""
-        kernels.bar_output_chain(self._sample, self._p, f1, f2)
+        kernels.bar_output(self._sample, self._p, f1, f2)
         return self.last_reading()
 
 
