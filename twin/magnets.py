@@ -952,10 +952,14 @@ class NailDetector:
         self._peak_stamp = 0.0
         self._count = 0
 
+    def starts_pass(self, sum_gauss: float) -> bool:
+        """Whether a reading of this summed field starts a pass, outside one."""
+        return sum_gauss > self.threshold_gauss
+
     def update(self, reading: BarReading, stamp: float = 0.0) -> NailPass | None:
         """Take one reading; the finished pass when this reading ends one, else None."""
         if self._peak is None:
-            if reading.sum_gauss > self.threshold_gauss:
+            if self.starts_pass(reading.sum_gauss):
                 self._peak, self._peak_stamp, self._count = reading, stamp, 1
             return None
         if reading.sum_gauss < self.release_gauss:

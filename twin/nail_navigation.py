@@ -802,7 +802,7 @@ class NailNavigation:
         total = bar.sample_near(self._found, count, noise.next(), noise.next())
         self._stamp += 1
         in_pass = detector.in_pass
-        if not in_pass and not total > detector.threshold_gauss:
+        if not in_pass and not detector.starts_pass(total):
             # Outside a pass a reading that starts none is neither kept nor looked at again.
             return
         reading = bar.last_reading()
