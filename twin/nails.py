@@ -226,12 +226,10 @@ class NailMap:
         self._surveyed_grid = _grid(surveyed)
         self._surveyed_list = surveyed.tolist()
         self._true_list = self.true.tolist()
-        self._true_points = _with_positions(self._grid, self._true_list)
-        self._surveyed_points = _with_positions(self._surveyed_grid, self._surveyed_list)
         #: The grids of the true nails in the floor and of the surveyed ones, laid out for the
         #: compiled look-ups (:func:`twin.kernels.grid_block`): cells and members.
-        self.true_grid = _grid_arrays(self._true_points)
-        self.surveyed_grid = _grid_arrays(self._surveyed_points)
+        self.true_grid = _grid_arrays(self._grid, self._true_list)
+        self.surveyed_grid = _grid_arrays(self._surveyed_grid, self._surveyed_list)
         count = len(self._surveyed_list)
         #: Each nail's moment over the configured one, 1 + ε.
         self.moment_scale = np.ones(count)
@@ -257,16 +255,6 @@ class NailMap:
     def near_surveyed(self, x: float, y: float) -> tuple[int, ...]:
         """Indices of the nails whose surveyed position lies in the grid cells around (x, y)."""
         return _near(self._surveyed_grid, x, y)
-
-    def true_near(self, x: float, y: float) -> tuple[tuple[int, float, float], ...]:
-        """:meth:`near_true`'s nails with their true positions, as (index, x, y)."""
-        return self._true_points.get((math.floor(x / GRID_CELL_M), math.floor(y / GRID_CELL_M)), ())
-
-    def surveyed_near(self, x: float, y: float) -> tuple[tuple[int, float, float], ...]:
-        """:meth:`near_surveyed`'s nails with their surveyed positions, as (index, x, y)."""
-        return self._surveyed_points.get(
-            (math.floor(x / GRID_CELL_M), math.floor(y / GRID_CELL_M)), ()
-        )
 
     def true_position(self, index: int) -> tuple[float, float]:
         x, y = self._true_list[index]
@@ -337,28 +325,16 @@ def _near(grid: Grid, x: float, y: float) -> tuple[int, ...]:
     return grid.get((math.floor(x / GRID_CELL_M), math.floor(y / GRID_CELL_M)), ())
 
 
-def _with_positions(
-    grid: Grid, positions: list[list[float]]
-) -> dict[tuple[int, int], tuple[tuple[int, float, float], ...]]:
-    """The grid with each point's position beside its index: (index, x, y)."""
-    return {
-        cell: tuple((index, positions[index][0], positions[index][1]) for index in indices)
-        for cell, indices in grid.items()
-    }
-
-
-def _grid_arrays(
-    points: dict[tuple[int, int], tuple[tuple[int, float, float], ...]],
-) -> tuple[IntArray, FloatArray]:
-    """A grid with its points' positions (:func:`_with_positions`) as the arrays of
+def _grid_arrays(grid: Grid, positions: list[list[float]]) -> tuple[IntArray, FloatArray]:
+    """A grid (:func:`_grid`) with its points' positions as the arrays of
     :func:`twin.kernels.grid_block`: the cells in increasing (x, y) order with the first row of
     each one's members, and the members (index, x, y) in each cell's order."""
-    keys = sorted(points)
+    keys = sorted(grid)
     cells = np.zeros((len(keys) + 1, 3), dtype=np.int64)
     rows: list[tuple[int, float, float]] = []
     for row, key in enumerate(keys):
         cells[row] = (key[0], key[1], len(rows))
-        rows.extend(points[key])
+        rows.extend((index, positions[index][0], positions[index][1]) for index in grid[key])
     cells[len(keys), kernels.GRID_FIRST] = len(rows)
     members = np.array(rows, dtype=np.float64).reshape(-1, 3)
     return cells, members

@@ -11,8 +11,27 @@ from twin.nails import NailMap, NailMapConfig, NailSpec
 from twin.paths import Path, PathConfig
 
 
+def _true_near(nails: NailMap, x: float, y: float) -> list[tuple[int, float, float]]:
+    """near_true's nails with their true positions, as (index, x, y)."""
+    return [(i, *nails.true_position(i)) for i in nails.near_true(x, y)]
+
+
+def _surveyed_near(nails: NailMap, x: float, y: float) -> list[tuple[int, float, float]]:
+    """near_surveyed's nails with their surveyed positions, as (index, x, y)."""
+    return [(i, *nails.surveyed_position(i)) for i in nails.near_surveyed(x, y)]
+
+
+def _block(
+    grid: tuple[np.ndarray, np.ndarray], x: float, y: float
+) -> list[tuple[int, float, float]]:
+    """The members of a compiled grid's cell around (x, y), as (index, x, y)."""
+    cells, members = grid
+    first, end = kernels.grid_block(cells, x, y)
+    return [(int(i), nx, ny) for i, nx, ny in members[first:end].tolist()]
+
+
 def test_the_nails_near_a_point_come_with_their_positions() -> None:
-    """true_near and surveyed_near give near_true's and near_surveyed's nails, in their order,
+    """The compiled grids' cells hold near_true's and near_surveyed's nails, in their order,
     each with its true or surveyed position; a removed nail is in neither true look-up."""
     path = Path(PathConfig(preset="trapezoid"))
     config = NailMapConfig(
@@ -27,15 +46,14 @@ def test_the_nails_near_a_point_come_with_their_positions() -> None:
     rng = np.random.default_rng(2)
     found = 0
     for x, y in rng.uniform(-0.5, 4.5, size=(2000, 2)).tolist():
-        true = nails.true_near(x, y)
-        assert true == tuple((i, *nails.true_position(i)) for i in nails.near_true(x, y))
-        surveyed = nails.surveyed_near(x, y)
-        expected = tuple((i, *nails.surveyed_position(i)) for i in nails.near_surveyed(x, y))
-        assert surveyed == expected
+        true = _block(nails.true_grid, x, y)
+        assert true == _true_near(nails, x, y)
+        assert _block(nails.surveyed_grid, x, y) == _surveyed_near(nails, x, y)
         assert all(index != 2 for index, _x, _y in true)
+        assert 2 not in nails.near_true(x, y)
         found += len(true)
     assert found > 0
-    assert nails.true_near(0.55, 0.02) and nails.true_near(40.0, 40.0) == ()
+    assert _block(nails.true_grid, 0.55, 0.02) and _block(nails.true_grid, 40.0, 40.0) == []
 
 
 def _map_with_neighbours() -> NailMap:
@@ -55,7 +73,7 @@ def _map_with_neighbours() -> NailMap:
 
 
 def test_the_compiled_look_up_finds_the_nails_under_the_bar_as_the_grid_gives_them() -> None:
-    """nails_under_bar on the map's true grid: the nails of true_near within the reach, in
+    """nails_under_bar on the map's true grid: the nails near_true gives within the reach, in
     that order, as (along, lateral) in the bar frame, the nearest's lateral offset (the first
     at the least distance) and the nail under the bar (the last at it), the bar's field
     constants set to those its member carries; none off the grid."""
@@ -78,7 +96,7 @@ def test_the_compiled_look_up_finds_the_nails_under_the_bar_as_the_grid_gives_th
         bar_x, bar_y = x + offset * c, y + offset * s
         expected: list[tuple[float, float]] = []
         lateral, nearest_d2, under, under_d2 = math.nan, math.inf, -1, reach * reach
-        for index, nx, ny in nails.true_near(bar_x, bar_y):
+        for index, nx, ny in _true_near(nails, bar_x, bar_y):
             dx, dy = nx - bar_x, ny - bar_y
             d2 = dx * dx + dy * dy
             if d2 <= reach * reach:
@@ -102,18 +120,15 @@ def test_the_compiled_look_up_finds_the_nails_under_the_bar_as_the_grid_gives_th
 
 def test_the_compiled_grid_block_is_the_grid_cell_s_members() -> None:
     """grid_block gives the span of members of the cell around a point: the nails, with their
-    positions, that surveyed_near lists, in its order."""
+    positions, that near_surveyed lists, in its order."""
     nails = _map_with_neighbours()
-    cells, members = nails.surveyed_grid
     for x, y in np.random.default_rng(4).uniform(-1.0, 4.0, size=(3000, 2)).tolist():
-        first, end = kernels.grid_block(cells, x, y)
-        got = [(int(i), nx, ny) for i, nx, ny in members[first:end].tolist()]
-        assert got == list(nails.surveyed_near(x, y))
+        assert _block(nails.surveyed_grid, x, y) == _surveyed_near(nails, x, y)
 
 
 def test_the_compiled_watch_gives_the_variance_at_the_bar_and_the_nails_near_it() -> None:
     """bar_watch: the fix filter's variance across the heading at the bar, and the surveyed
-    nails of surveyed_near within a little more than the reach (every one within it), in that
+    nails near_surveyed gives within a little more than the reach (every one within it), in that
     order."""
     nails = _map_with_neighbours()
     cells, members = nails.surveyed_grid
@@ -135,9 +150,9 @@ def test_the_compiled_watch_gives_the_variance_at_the_bar_and_the_nails_near_it(
         assert variance == expected_variance
         bar_x, bar_y = x + offset * math.cos(yaw), y + offset * math.sin(yaw)
         ids = [int(i) for i in w[kernels.WATCH_NAILS : kernels.WATCH_NAILS + count]]
-        around = [i for i, nx, ny in nails.surveyed_near(bar_x, bar_y)]
+        around = list(nails.near_surveyed(bar_x, bar_y))
         assert ids == [i for i in around if i in ids]
-        for index, nx, ny in nails.surveyed_near(bar_x, bar_y):
+        for index, nx, ny in _surveyed_near(nails, bar_x, bar_y):
             if math.hypot(nx - bar_x, ny - bar_y) < reach:
                 assert index in ids
         listed += count
