@@ -127,12 +127,12 @@ class FixFilter:
         m² (the sensor bar's, with the bar's offset as the lever)."""
         return kernels.fix_across_variance(self.P, self._steps, self._q, yaw_rad, lever_m)
 
-    def arrays(self) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """P, the steps accumulated since the last flush and the constants, as the compiled
-        functions take them (:func:`twin.kernels.fix_across_variance`). The steps and the
-        constants are the filter's for its lifetime (changed in place); P is replaced at a fix
-        (take it anew, :attr:`P`, for every call)."""
-        return self.P, self._steps, self._q
+    def arrays(self) -> tuple[FloatArray, FloatArray]:
+        """The steps accumulated since the last flush and the constants, as the compiled
+        functions take them beside P (:func:`twin.kernels.fix_across_variance`): the filter's
+        for its lifetime, changed in place. P is replaced at a fix: take it anew, :attr:`P`,
+        for every call."""
+        return self._steps, self._q
 
     @staticmethod
     def across_row(yaw_rad: float, lever_m: float) -> FloatArray:

@@ -489,7 +489,7 @@ class NailNavigation:
         )
         # The filter's steps and constants, for the compiled step and watch (its P is taken
         # anew).
-        _P, self._fix_steps, self._fix_constants = self.fixes.arrays()
+        self._fix_steps, self._fix_constants = self.fixes.arrays()
         # Both look-ups once, of a pose that is not finite (they find nothing and change
         # nothing): this loads them with the correction, not at the first nail or watch in the
         # middle of a run.

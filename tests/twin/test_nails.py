@@ -137,7 +137,7 @@ def test_the_compiled_watch_gives_the_variance_at_the_bar_and_the_nails_near_it(
     w[kernels.WATCH_BAR_OFFSET] = offset
     w[kernels.WATCH_REACH2] = (1.001 * reach) ** 2
     fixes = FixFilter((0.01, 0.02, 0.003, 0.001, 0.01), 4e-6, 2.5e-7, 2.5e-7, 1e-6)
-    _P, steps, constants = fixes.arrays()
+    steps, constants = fixes.arrays()
     rng = np.random.default_rng(5)
     listed = 0
     for x, y, yaw in rng.uniform((-0.5, -0.2, -4.0), (1.0, 0.2, 4.0), size=(4000, 3)).tolist():
