@@ -45,11 +45,15 @@ def record(client: TestClient, seconds: float) -> dict[str, Any]:
     return stopped
 
 
+def recorded_mains(client: TestClient, rid: str, t_s: float) -> list[dict[str, Any]]:
+    """The main twin's recorded telemetry messages up to ``t_s``, oldest first."""
+    page = client.get(f"/api/recordings/{rid}/frames?to_s={t_s + 1e-6}&twin=main&limit=5000")
+    return [f for f in page.json()["frames"] if f["topic"] == "/main/telemetry"]
+
+
 def recorded_main(client: TestClient, rid: str, t_s: float) -> tuple[float, dict[str, Any]]:
     """The main twin's last recorded telemetry frame at or before ``t_s``, and its time."""
-    page = client.get(f"/api/recordings/{rid}/frames?to_s={t_s + 1e-6}&twin=main&limit=5000")
-    frames = [f for f in page.json()["frames"] if f["topic"] == "/main/telemetry"]
-    last = frames[-1]
+    last = recorded_mains(client, rid, t_s)[-1]
     return last["time_s"], last["frame"]
 
 
@@ -79,10 +83,21 @@ def test_the_scene_follows_the_cursor_and_comes_back_to_live(with_scene: TestCli
     assert (
         scene.replaying and "REPLAY" in scene.markdown("replay") and rid in scene.markdown("replay")
     )
-    # The true trail runs up to the instant shown, not beyond it.
-    trail = np.asarray(scene.node("/trails/true").points)
-    assert len(trail) > 2
-    assert np.hypot(*(trail[-1, :2] - true_xy)) <= TRAIL_SPACING_M + 1e-6
+    # The true trail is drawn from the frames recorded up to the instant shown, not beyond it:
+    # it starts at the first one, every point is one of them, and it ends at the one shown.
+    # (How many frames a second of driving was recorded in depends on the machine's load.)
+    recorded = np.array(
+        [
+            (m["frame"]["true_pose"]["x_m"], m["frame"]["true_pose"]["y_m"])
+            for m in recorded_mains(client, rid, t)
+        ]
+    )
+    trail = np.asarray(scene.node("/trails/true").points)[:, :2]
+    assert len(trail) >= 2
+    assert np.allclose(trail[0], recorded[0], atol=1e-5)
+    gaps = np.hypot(*(trail[:, None, :] - recorded[None, :, :]).transpose(2, 0, 1))
+    assert gaps.min(axis=1).max() <= 1e-5
+    assert np.hypot(*(trail[-1] - true_xy)) <= TRAIL_SPACING_M + 1e-5
 
     # A later cursor on the same recording is drawn at once (no reading again).
     t2 = start + 0.2 * (end - start)
