@@ -9,7 +9,10 @@ odometry's travel d and the heading held over the step; its heading is not the o
   removed so far: the drift rate learnt at the nails, integrated, and the heading fixes taken.
 
 The filter runs in every mode, so a mode change switches the source without a jump in the
-filter's state. A heading fix from the nails goes to whichever source is in use.
+filter's state. Switched off, the filter hands over to the inertial unit: its angle is taken
+from the heading in use at the switch on, so that the conventional system drifts from there,
+as a vehicle whose filter failed would, rather than jumping to the gyro's angle integrated
+since the start. A heading fix from the nails goes to whichever source is in use.
 """
 
 from twin.frames import advance_along_heading, wrap_angle
@@ -23,11 +26,11 @@ class NavigationEstimate:
 
     __slots__ = (
         "_filter",
+        "_filter_in_use",
         "_gyro",
         "_gyro_offset",
         "_step_s",
         "_yaw0",
-        "filter_in_use",
         "x",
         "y",
         "yaw",
@@ -46,12 +49,25 @@ class NavigationEstimate:
         self._gyro = gyro
         self._step_s = step_s
         self._gyro_offset = 0.0
-        self.filter_in_use = True
+        self._filter_in_use = True
         self.x = x
         self.y = y
         self.yaw = yaw
         # The inertial unit's angle counts from the start heading.
         self._yaw0 = yaw
+
+    @property
+    def filter_in_use(self) -> bool:
+        """Whether the heading in use is the filter's (else the inertial unit's angle, less the
+        drift removed)."""
+        return self._filter_in_use
+
+    @filter_in_use.setter
+    def filter_in_use(self, on: bool) -> None:
+        if self._filter_in_use and not on:
+            # The hand-over: the inertial source goes on from the heading in use.
+            self._gyro_offset = self._yaw0 + self._gyro.angle_rad - self.yaw
+        self._filter_in_use = on
 
     @property
     def inertial_yaw_rad(self) -> float:
@@ -65,7 +81,7 @@ class NavigationEstimate:
         integrated and removed from the inertial unit's angle here (the filter takes it as its
         second input).
         """
-        if self.filter_in_use:
+        if self._filter_in_use:
             yaw_new = self._filter.heading_rad
         else:
             self._gyro_offset += drift_rate_rad_s * self._step_s
@@ -75,7 +91,7 @@ class NavigationEstimate:
 
     def fix_heading(self, delta_rad: float) -> float:
         """Turn the heading in use by ``delta_rad``; return the change made to the estimate."""
-        if self.filter_in_use:
+        if self._filter_in_use:
             heading_filter = self._filter
             before = heading_filter.heading_rad
             heading_filter.reset_heading(before + delta_rad)

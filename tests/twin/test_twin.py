@@ -6,6 +6,7 @@ import statistics
 import pytest
 
 from twin import GyroDrift, ModeConfig, PathConfig, Snapshot, Twin, TwinConfig
+from twin.frames import wrap_angle
 from twin.sensors import GyroConfig
 
 PRESETS = ("trapezoid", "curve")
@@ -70,19 +71,36 @@ def test_modes_see_the_same_sensor_noise() -> None:
 
 def test_mode_switch_while_running() -> None:
     twin = Twin(TwinConfig(), seed=3)
-    twin.run_for(2.0)
+    before = twin.run_for(2.0)
     twin.set_mode(ModeConfig.conventional())
     snap = twin.run_for(0.1)
     assert snap.mode == "conventional" and not snap.fuzzy_pid
-    # Conventional: the heading in use is the inertial unit's angle.
-    assert math.isclose(snap.estimate.yaw_rad, snap.inertial_yaw_rad, abs_tol=1e-9)
+    # Conventional: the heading in use follows the inertial unit's angle from the switch on,
+    # taken over from the filter's heading there.
+    handed_over = wrap_angle(before.estimate.yaw_rad - before.inertial_yaw_rad)
+    assert abs(handed_over) > 1e-4
+    in_use = wrap_angle(snap.estimate.yaw_rad - snap.inertial_yaw_rad)
+    assert math.isclose(in_use, handed_over, abs_tol=1e-9)
     twin.set_mode(ModeConfig(heading_filter=True, fuzzy_pid=False, nail_correction=False))
     snap = twin.run_for(0.1)
     assert snap.mode == "custom"
     assert math.isclose(snap.estimate.yaw_rad, snap.filtered_yaw_rad, abs_tol=1e-9)
 
 
-def test_gyro_drift_injection_and_clearing() -> None:
+def test_the_filter_switched_off_after_a_long_drive_hands_over_without_a_jump() -> None:
+    """After a minute in improved mode the gyro's integrated angle is degrees off; switched to
+    conventional, the vehicle steers on from the filter's heading and drifts from there."""
+    twin = Twin(TwinConfig(), seed=0)
+    before = twin.run_for(60.0)
+    assert abs(math.degrees(wrap_angle(before.inertial_yaw_rad - before.true_yaw_rad))) > 5.0
+    error_before = wrap_angle(before.estimate.yaw_rad - before.true_yaw_rad)
+    twin.set_mode(ModeConfig.conventional())
+    after = twin.step()
+    error_after = wrap_angle(after.estimate.yaw_rad - after.true_yaw_rad)
+    assert abs(error_after - error_before) < math.radians(0.05)
+    worst = max(abs(twin.run_for(0.1).cross_track_m) for _ in range(20))
+    assert worst < 0.03
+
     twin = Twin(TwinConfig(), seed=4)
     twin.run_for(1.0)
     twin.set_gyro_drift(GyroDrift(bias_dps=0.3, ramp_dps_per_s=0.1))
