@@ -101,6 +101,8 @@ def test_the_filter_switched_off_after_a_long_drive_hands_over_without_a_jump() 
     worst = max(abs(twin.run_for(0.1).cross_track_m) for _ in range(20))
     assert worst < 0.03
 
+
+def test_gyro_drift_injection_and_clearing() -> None:
     twin = Twin(TwinConfig(), seed=4)
     twin.run_for(1.0)
     twin.set_gyro_drift(GyroDrift(bias_dps=0.3, ramp_dps_per_s=0.1))
