@@ -162,6 +162,7 @@ const FIELDS = [
   ["dead_reckoning_y_m", "dead reckoning y, m", "poses"],
   ["heading_error_deg", "filtered heading − truth, °", "heading"],
   ["heading_sigma_deg", "filter σ (√P), °", "heading"],
+  ["in_use_error_deg", "heading steered by − truth, °", "heading"],
   ["inertial_error_deg", "inertial heading − truth, °", "heading"],
   ["innovation_deg", "innovation, °", "heading"],
   ["innovation_sigma_deg", "innovation σ (√S), °", "heading"],
@@ -204,6 +205,8 @@ function rowOf(frame) {
     run: frame.run,
     mode: frame.mode.name,
     heading_filter: frame.mode.heading_filter,
+    // With the filter off, the vehicle steers by the inertial unit's angle as handed over.
+    filter_off: !frame.mode.heading_filter,
     true_x_m: frame.true_pose.x_m,
     true_y_m: frame.true_pose.y_m,
     true_yaw_deg: frame.true_pose.yaw_rad * DEG,
@@ -214,6 +217,7 @@ function rowOf(frame) {
     dead_reckoning_y_m: frame.dead_reckoning.y_m,
     heading_error_deg: wrap(h.filtered_rad - h.true_rad) * DEG,
     inertial_error_deg: wrap(h.inertial_rad - h.true_rad) * DEG,
+    in_use_error_deg: wrap(frame.estimate.yaw_rad - h.true_rad) * DEG,
     heading_sigma_deg: Math.sqrt(num(f.p_heading_rad2)) * DEG,
     innovation_deg: num(f.innovation_rad) * DEG,
     innovation_sigma_deg: Math.sqrt(num(f.innovation_variance_rad2)) * DEG,
@@ -291,7 +295,7 @@ const cursor = new Cursor();
 const viewStore = () => (state.playback ? state.playback.store : live);
 
 const COLOURS = {
-  filtered: "#2b6cb0", inertial: "#dd6b20", xtrack: "#c53030", innovation: "#2c7a7b",
+  filtered: "#2b6cb0", inertial: "#dd6b20", inUse: "#319795", xtrack: "#c53030", innovation: "#2c7a7b",
   left: "#1f8a4c", leftSet: "#9ae6b4", right: "#2b6cb0", rightSet: "#90cdf4",
   compare: "#805ad5", compare2: "#d53f8c",
 };
@@ -308,6 +312,7 @@ const CHARTS = {
     series: [
       { twin: "main", key: "heading_error_deg", color: COLOURS.filtered, label: "main: filtered" },
       { twin: "main", key: "inertial_error_deg", color: COLOURS.inertial, label: "main: inertial unit", fit: false },
+      { twin: "main", key: "in_use_error_deg", color: COLOURS.inUse, label: "main: steered by (filter off)", fit: false, when: "filter_off" },
       { twin: "compare", key: "heading_error_deg", color: COLOURS.compare, dash: DASH, label: "compare: filtered" },
       { twin: "compare", key: "inertial_error_deg", color: COLOURS.compare2, dash: DASH, label: "compare: inertial unit", fit: false },
     ],

@@ -19,8 +19,9 @@ const MARK_COLOURS = { alarm: "#c53030", warn: "#b7791f", ok: "#1f8a4c" };
 const PLOT = { left: 52, right: 10, top: 8, bottom: 30 };
 
 class TimeChart {
-  // series: [{twin, key, color, dash, width, fit}] (fit: false leaves a series out of the
-  // fitted scale: drawn clipped, its value written at the edge it leaves by);
+  // series: [{twin, key, color, dash, width, fit, when}] (fit: false leaves a series out of
+  // the fitted scale: drawn clipped, its value written at the edge it leaves by; when: a field
+  // that must be true for a sample to be drawn, or none);
   // bands: [{twin, centre (a field, or null for 0), sigma, color, k: [multiples of σ], when
   // (a field that must be true for the band to show, or none)}]
   constructor(canvas, { series, bands = [], scale = () => null, labels = false }) {
@@ -106,7 +107,7 @@ class TimeChart {
       const track = store.tracks[s.twin];
       if (!track) continue;
       const i = track.indexAt(t1);
-      if (i < 0 || track.t[i] < t0) continue;
+      if (i < 0 || track.t[i] < t0 || (s.when && !track.rows[i][s.when])) continue;
       const v = track.rows[i][s.key];
       if (!Number.isFinite(v) || (v >= lo && v <= hi)) continue;
       const text = `${v > hi ? "▲" : "▼"} ${formatTick(v, Math.abs(v) / 100)}`;
@@ -130,7 +131,9 @@ class TimeChart {
       const track = store.tracks[s.twin];
       if (!track || s.fit === false) continue;
       const [start, end] = track.span(t0, t1);
-      for (let i = start; i < end; i++) take(track.rows[i][s.key]);
+      for (let i = start; i < end; i++) {
+        if (!s.when || track.rows[i][s.when]) take(track.rows[i][s.key]);
+      }
     }
     for (const b of this.bands) {
       const track = store.tracks[b.twin];
@@ -214,10 +217,12 @@ class TimeChart {
     ctx.setLineDash(s.dash || []);
     ctx.beginPath();
     const { t, rows } = track;
+    // A sample the series does not show breaks the line, as a missing value does.
+    const value = s.when ? (row) => (row[s.when] ? row[s.key] : NaN) : (row) => row[s.key];
     if (end - start <= 2 * plotW) {
       let pen = false;
       for (let i = start; i < end; i++) {
-        const v = rows[i][s.key];
+        const v = value(rows[i]);
         if (!Number.isFinite(v)) { pen = false; continue; }
         const px = x(t[i]), py = y(v);
         if (pen) ctx.lineTo(px, py); else ctx.moveTo(px, py);
@@ -234,7 +239,7 @@ class TimeChart {
         pen = true;
       };
       for (let i = start; i < end; i++) {
-        const v = rows[i][s.key];
+        const v = value(rows[i]);
         const c = Math.floor(x(t[i]) - PLOT.left);
         if (c !== column) {
           emit();

@@ -11,9 +11,11 @@ from typing import Any
 import pytest
 
 from tests.browser.conftest import DOCS, Service
+from tests.server.conftest import wait_for
 
 SIM_TIME = "Number(document.getElementById('sim-time').textContent)"
 COMPARE_RGB = (0x80, 0x5A, 0xD5)  # the compare twin's lines (app.js COLOURS.compare)
+STEERED_BY_RGB = (0x31, 0x97, 0x95)  # the heading steered by with the filter off (COLOURS.inUse)
 
 
 def open_dashboard(service: Service, page: Any, query: str = "") -> None:
@@ -135,6 +137,9 @@ def test_nail_readings_and_mode_changes_are_marked_on_the_time_axis(
     page.wait_for_function("live.nails.length >= 1", timeout=30000)
     nail = page.evaluate("live.nails[0]")
     assert nail["twin"] == "main" and nail["kind"] in ("read", "ambiguous", "clipped")
+    # With the filter on, the heading steered by is the filter's: no line of its own.
+    assert "steered by" not in page.inner_text("#legend-heading")
+    assert canvas_pixels_near(page, "chart-heading", STEERED_BY_RGB) == 0
     assert service.http.put("/api/mode", json={"mode": "conventional"}).status_code == 200
     page.wait_for_function("live.marks.some((m) => m.kind === 'mode')")
     mark = page.evaluate("live.marks.find((m) => m.kind === 'mode')")
@@ -144,6 +149,24 @@ def test_nail_readings_and_mode_changes_are_marked_on_the_time_axis(
         mark["t"],
     )
     assert rows_at_mark == ["improved", "conventional"]  # the mark sits at the change
+    # With the filter off, the heading steered by (the inertial unit's, handed over at the
+    # switch) gets a line, from the switch on.
+    page.wait_for_function(
+        "document.getElementById('legend-heading').textContent.includes('main: steered by')"
+    )
+    wait_for(
+        lambda: canvas_pixels_near(page, "chart-heading", STEERED_BY_RGB) > 20,
+        what="the heading steered by drawn",
+    )
+    assert service.http.post("/api/sim/pause").status_code == 200
+    frame = service.get("/api/state")
+    page.wait_for_function(f"live.tracks.main.t.at(-1) === {frame['t_s']}")
+    steered_by = math.remainder(
+        frame["estimate"]["yaw_rad"] - frame["headings"]["true_rad"], 2 * math.pi
+    )
+    row = page.evaluate("live.tracks.main.rowAt(Infinity)")
+    assert row["in_use_error_deg"] == pytest.approx(math.degrees(steered_by), abs=1e-9)
+    assert service.http.post("/api/sim/resume").status_code == 200
     # The heading chart shows the filter's σ as a band: finite and positive in the rows.
     sigma = page.evaluate("live.tracks.main.rowAt(Infinity).heading_sigma_deg")
     assert 0 < sigma < 5
