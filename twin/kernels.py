@@ -1773,45 +1773,40 @@ def nails_under_bar(
 
 
 @_inlined
-def bar_output(out: FloatArray, p: FloatArray, f1: float, f2: float) -> float:
-    """The bar's output chain (:meth:`twin.magnets.SensorBar._output`): each channel clipped at
-    the field range, then the gain onto mid-supply and the ADC's code, clipped at its rails,
-    into ``out``; the summed field. Comparisons, in the order of the Python they replace, so
-    that a NaN field passes through unclipped; the code rounded half to even, as ``round``."""
+def _bar_channel(p: FloatArray, field: float) -> tuple[float, float, float]:
+    """One channel of the bar's output chain: the field clipped at the field range, then the
+    gain onto mid-supply and the ADC's code, clipped at its rails; the field, the voltage and
+    whether either clipped (1.0)."""
     clip = p[BAR_CLIP]
-    clipped_1 = clipped_2 = 0.0
-    if f1 > clip:
-        f1 = clip
-        clipped_1 = 1.0
-    elif f1 < -clip:
-        f1 = -clip
-        clipped_1 = 1.0
-    if f2 > clip:
-        f2 = clip
-        clipped_2 = 1.0
-    elif f2 < -clip:
-        f2 = -clip
-        clipped_2 = 1.0
+    clipped = 0.0
+    if field > clip:
+        field = clip
+        clipped = 1.0
+    elif field < -clip:
+        field = -clip
+        clipped = 1.0
     lsb = p[BAR_LSB]
     top = p[BAR_TOP]
-    code_1 = np.rint((p[BAR_MID] + p[BAR_GAIN] * f1) / lsb)
-    code_2 = np.rint((p[BAR_MID] + p[BAR_GAIN] * f2) / lsb)
-    if code_1 <= 0.0:
-        u1 = 0.0
-        clipped_1 = 1.0
-    elif code_1 >= top:
-        u1 = top * lsb
-        clipped_1 = 1.0
+    code = np.rint((p[BAR_MID] + p[BAR_GAIN] * field) / lsb)
+    if code <= 0.0:
+        u = 0.0
+        clipped = 1.0
+    elif code >= top:
+        u = top * lsb
+        clipped = 1.0
     else:
-        u1 = code_1 * lsb
-    if code_2 <= 0.0:
-        u2 = 0.0
-        clipped_2 = 1.0
-    elif code_2 >= top:
-        u2 = top * lsb
-        clipped_2 = 1.0
-    else:
-        u2 = code_2 * lsb
+        u = code * lsb
+    return field, u, clipped
+
+
+@_inlined
+def bar_output(out: FloatArray, p: FloatArray, f1: float, f2: float) -> float:
+    """The bar's output chain (:meth:`twin.magnets.SensorBar._output`), each channel by
+    :func:`_bar_channel`, into ``out``; the summed field. Comparisons, in the order of the
+    Python they replace, so that a NaN field passes through unclipped; the code rounded half to
+    even, as ``round``."""
+    f1, u1, clipped_1 = _bar_channel(p, f1)
+    f2, u2, clipped_2 = _bar_channel(p, f2)
     total = f1 + f2
     out[READ_FIELD_LEFT] = f1
     out[READ_FIELD_RIGHT] = f2
