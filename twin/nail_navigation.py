@@ -493,27 +493,8 @@ class NailNavigation:
         # Both look-ups once, of a pose that is not finite (they find nothing and change
         # nothing): this loads them with the correction, not at the first nail or watch in the
         # middle of a run.
-        kernels.nails_under_bar(
-            self._found,
-            self._near,
-            self._true_cells,
-            self._true_members,
-            self._bar_params,
-            math.nan,
-            math.nan,
-            math.nan,
-        )
-        kernels.bar_watch(
-            self._watch_near,
-            self.fixes.P,
-            self._fix_steps,
-            self._fix_constants,
-            self._surveyed_cells,
-            self._surveyed_members,
-            math.nan,
-            math.nan,
-            math.nan,
-        )
+        self._nails_under_bar(math.nan, math.nan, math.nan)
+        self._bar_watch(math.nan, math.nan, math.nan)
         learn = nails.drift_learning_gain if nails.heading_fix else 0.0
         scale = learn if nails.learn_scale_factor else 0.0
         heading = 1.0 if nails.heading_fix else 0.0
@@ -779,16 +760,7 @@ class NailNavigation:
         index of the nearest by :meth:`~twin.nails.NailMap.nail_under` (−1 without any) are in
         ``_near``, and the bar's field constants are that nail's."""
         x, y, yaw = truth.xy_yaw
-        count = kernels.nails_under_bar(
-            self._found,
-            self._near,
-            self._true_cells,
-            self._true_members,
-            self._bar_params,
-            x,
-            y,
-            yaw,
-        )
+        count = self._nails_under_bar(x, y, yaw)
         detector = self._detector
         if count <= 0:
             if count < 0:
@@ -822,23 +794,42 @@ class NailNavigation:
         if finished is not None:
             self._on_pass(finished, t, estimate)
 
-    def watch(self, t: float, estimate: NavigationEstimate, enabled: bool) -> None:
-        """At the guidance rate: the covariance brought up to date, the misses (while the
-        correction is on) and the line state."""
-        line = self.line
-        # One compiled call: σ_c's variance and the map nails the estimated bar is near
-        # (:func:`twin.kernels.bar_watch`).
-        variance, near = kernels.bar_watch(
+    def _nails_under_bar(self, x: float, y: float, yaw: float) -> int:
+        """The true nails under the bar at a pose (:func:`twin.kernels.nails_under_bar`, into
+        ``_found`` and ``_near``): how many, −1 for a pose that is not finite."""
+        return kernels.nails_under_bar(
+            self._found,
+            self._near,
+            self._true_cells,
+            self._true_members,
+            self._bar_params,
+            x,
+            y,
+            yaw,
+        )
+
+    def _bar_watch(self, x: float, y: float, yaw: float) -> tuple[float, int]:
+        """σ_c's variance at an estimated pose and how many map nails are near the bar there,
+        listed in ``_watch_near`` (:func:`twin.kernels.bar_watch`)."""
+        return kernels.bar_watch(
             self._watch_near,
             self.fixes.P,
             self._fix_steps,
             self._fix_constants,
             self._surveyed_cells,
             self._surveyed_members,
-            estimate.x,
-            estimate.y,
-            estimate.yaw,
+            x,
+            y,
+            yaw,
         )
+
+    def watch(self, t: float, estimate: NavigationEstimate, enabled: bool) -> None:
+        """At the guidance rate: the covariance brought up to date, the misses (while the
+        correction is on) and the line state."""
+        line = self.line
+        # One compiled call: σ_c's variance and the map nails the estimated bar is near
+        # (:func:`twin.kernels.bar_watch`).
+        variance, near = self._bar_watch(estimate.x, estimate.y, estimate.yaw)
         # max(variance, 0) written out (the same pick): this runs at every guidance step.
         line.cross_sigma_m = math.sqrt(0 if variance < 0 else variance)
         if not enabled:
