@@ -87,7 +87,14 @@ def test_the_own_origin_watches_and_steers_only_with_the_token(
 
     async def watch_then_prove() -> None:
         assert await _session(_url(server), own) is None  # stays connected
-        assert gate.steering == (frozenset() if gate.token else gate.steering)
+        if gate.token:
+            assert gate.steering == frozenset()  # without the token it only watched
+        else:
+            # The open gate let it steer; gone, it is forgotten (viser's disconnect callback
+            # may run after the client has closed, later on a loaded machine).
+            await asyncio.to_thread(
+                wait_for, lambda: not gate.steering, 10, "the closed client forgotten"
+            )
         protocol = websockets.Subprotocol(f"viser-v{viser.__version__}")
         async with websockets.connect(
             _url(server, f"?token={TOKEN}"), subprotocols=[protocol], additional_headers=own
